@@ -2,6 +2,7 @@
 
 import os
 
+import dask
 import numpy as np
 
 from aerofit.parallel import Engine, TaskFailure
@@ -31,10 +32,13 @@ def test_in_process_map_reports_failures_in_order():
 def test_local_dask_matches_in_process_and_survives_a_killed_worker():
     items = [str(i) for i in range(8)]
     ref = Engine().map(work, items)
-    with Engine(workers=2) as eng:
+    # one worker death is enough to give up on a task (Dask's default, 3 retries, costs a worker
+    # restart each, twice over: the engine reruns the item alone before reporting it)
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}), Engine(workers=2) as eng:
         got = eng.map(work, items)
         assert got == ref  # bit-identical: same function, same inputs
-        mixed = eng.map(killer, ["1", "kill", "2"], keys=["m1", "m-kill", "m2"])
+        # "1" travels in the killer's chunk: it is rerun alone and survives; only the killer fails
+        mixed = eng.map(killer, ["1", "kill", "2"], keys=["m1", "m-kill", "m2"], chunk_size=2)
     assert mixed[0] == work("1") and mixed[2] == work("2")
     assert isinstance(mixed[1], TaskFailure) and mixed[1].key == "m-kill"
 
