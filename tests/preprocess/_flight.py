@@ -7,7 +7,8 @@ accelerations only, a central difference of step 1e-4 s (error ~1e-9):
 
 * body rates from the Euler-angle rates (3-2-1): p = φ̇ − ψ̇ sinθ, q = θ̇ cosφ + ψ̇ cosθ sinφ,
   r = −θ̇ sinφ + ψ̇ cosθ cosφ;
-* specific force at the CG a = v̇_air + ω × v_air − g_body (valid with a constant wind);
+* specific force at the CG a = v̇_air + ω × v_air − g_body + C_be Ẇ (the last term for a
+  wind W(t) that changes in time: the ground velocity is C_eb v_air + W);
 * ground velocity v_NED = C_eb v_air + W; altitude by integrating −v_D (solve_ivp, rtol 1e-11);
 * accelerometer at the IMU a_imu = a_cg + ω̇ × r + ω × (ω × r), vanes at the boom see
   v_air + ω × r_vane.
@@ -143,8 +144,9 @@ class Truth:
     wind: np.ndarray
 
 
-def truth(fl: Flight, t: np.ndarray, wind: tuple[float, float, float] = (0.0, 0.0, 0.0), h0: float = 2000.0,
+def truth(fl: Flight, t: np.ndarray, wind: tuple[float, float, float] | Fn = (0.0, 0.0, 0.0), h0: float = 2000.0,
           g: float = G0) -> Truth:
+    """Exact kinematics of *fl*; *wind* a constant NED vector or a function of time → (n, 3)."""
     V, Vd = cdiff(fl.V, t)
     al, ald = cdiff(fl.alpha, t)
     be, bed = cdiff(fl.beta, t)
@@ -164,13 +166,22 @@ def truth(fl: Flight, t: np.ndarray, wind: tuple[float, float, float] = (0.0, 0.
     g_b = g * np.column_stack([-np.sin(th), np.sin(phi) * np.cos(th), np.cos(phi) * np.cos(th)])
     a_cg = vad + np.cross(om, va) - g_b
     C = euler_to_dcm(phi, th, psi)
-    W = np.asarray(wind, dtype=float)
+    if callable(wind):
+        wfun = wind
+        W, Wd = cdiff(wfun, t)
+        a_cg = a_cg + np.einsum("nij,nj->ni", C, Wd)  # C_be Ẇ
+    else:
+        W = np.broadcast_to(np.asarray(wind, dtype=float), (t.size, 3)).copy()
+        const = np.asarray(wind, dtype=float)
+
+        def wfun(s: np.ndarray) -> np.ndarray:
+            return np.broadcast_to(const, (np.size(s), 3))
     v_ned = np.einsum("nji,nj->ni", C, va) + W
 
     def vd_of(s: float) -> float:
         ss = np.array([s])
         C1 = euler_to_dcm(np.real(fl.phi(ss)), np.real(fl.theta(ss)), np.real(fl.psi(ss)))[0]
-        return float((C1.T @ vfun(ss)[0])[2] + W[2])
+        return float((C1.T @ vfun(ss)[0])[2] + np.real(wfun(ss))[0, 2])
 
     sol = solve_ivp(lambda s, y: [-vd_of(s)], (t[0], t[-1]), [h0], t_eval=t, rtol=1e-11, atol=1e-9)
     return Truth(t, V, al, be, phi, th, psi, om, omd, a_cg, v_ned, sol.y[0], W)

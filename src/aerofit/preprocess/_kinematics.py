@@ -121,8 +121,9 @@ def outputs(t: np.ndarray, acc: np.ndarray, omega: np.ndarray, v0: np.ndarray, q
     """Integrate and return the error-free sensor outputs, shape (n, 10).
 
     Columns: V at the pitot, α at the α vane, β at the β vane, φ, θ, ψ (continuous, not
-    wrapped), v_N, v_E, v_D, h.  ``v_air = C_be (v − wind)``; a vane at ``r`` (offset from the
-    CG, (n, 3)) sees ``v_air + ω × r``.
+    wrapped), v_N, v_E, v_D, h.  ``v_air = C_be (v − wind)`` with *wind* (n, 3) NED, one row
+    per sample (the wind only enters the air data: the ground velocity integrates without
+    it); a vane at ``r`` (offset from the CG, (n, 3)) sees ``v_air + ω × r``.
     """
     V, Q, H = integrate(t, acc, omega, v0, quat0, h0, g)
     n = t.size
@@ -139,9 +140,9 @@ def outputs(t: np.ndarray, acc: np.ndarray, omega: np.ndarray, v0: np.ndarray, q
         c20 = 2.0 * (q1 * q3 + q0 * q2)
         c21 = 2.0 * (q2 * q3 - q0 * q1)
         c22 = q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3
-        dn = V[k, 0] - wind[0]
-        de = V[k, 1] - wind[1]
-        dd = V[k, 2] - wind[2]
+        dn = V[k, 0] - wind[k, 0]
+        de = V[k, 1] - wind[k, 1]
+        dd = V[k, 2] - wind[k, 2]
         u = c00 * dn + c01 * de + c02 * dd
         v = c10 * dn + c11 * de + c12 * dd
         w = c20 * dn + c21 * de + c22 * dd
@@ -263,3 +264,27 @@ def spline_delay(t: np.ndarray, Y: np.ndarray, tau: float, derivative: bool) -> 
             if derivative:
                 dout[k, col] = 0.0 if clipped[k] else (3.0 * c0 * x + 2.0 * c1) * x + s[i]
     return out, dout
+
+
+@njit(cache=True)
+def support_gram(B: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """``BᵀB`` for columns with known row supports: column ``j`` is zero outside rows
+    ``lo[j]:hi[j]``.  Pairs whose supports do not overlap are zero without a product; each
+    other pair costs only its overlap.  For the compatibility Jacobian, whose wind-deviation
+    spline columns each cover a few seconds of a long record, this is several times cheaper than
+    a dense product.
+
+    Parameters: B float64[n, p] (C order), lo, hi int64[p].  Returns float64[p, p].
+    """
+    p = B.shape[1]
+    G = np.zeros((p, p))
+    for a in range(p):
+        for b in range(a, p):
+            s = max(lo[a], lo[b])
+            e = min(hi[a], hi[b])
+            acc = 0.0
+            for k in range(s, e):
+                acc += B[k, a] * B[k, b]
+            G[a, b] = acc
+            G[b, a] = acc
+    return G

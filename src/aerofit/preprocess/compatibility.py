@@ -31,6 +31,21 @@ observable and is held at zero (the result says so).
 Time skew (option ``time_skew``): output ``y`` with parameter ``tau_y`` reads at ``t`` the
 value at ``t − tau_y``.
 
+Turbulence (option ``wind_variation``): in turbulent air the vanes and the pitot see the gust
+velocity, which a constant wind cannot explain.  Its low-frequency part is the dangerous one: a
+directionally stable aircraft turns into a slow side gust, so the gust sideslip correlates
+with the kinematic sideslip and biases the vane scale factors (on the reference campaign
+k_beta came out −0.04 for a true +0.03).  With the option, each listed wind component of each
+maneuver is the block wind plus a cubic B-spline in time (knots every ``wind_knot_spacing``
+seconds), whose coefficients are estimated with a zero-mean Gaussian prior of standard
+deviation ``wind_variation_sigma`` (the turbulence intensity): a maximum a-posteriori
+estimate, i.e. pseudo-observations ``c/σ_w`` appended to the residuals.  It is the smoothing
+counterpart of a filter-error (Kalman) treatment of turbulence with a Gauss–Markov wind, at
+the cost of a few dozen linear parameters per maneuver, whose Jacobian columns are exact and
+cheap (the wind only enters the air data, not the integration).  Gust content faster than
+the knot spacing stays in the residuals; the vane scale factors are then determined by the
+maneuver's own faster sideslip and angle-of-attack motion.
+
 Standard errors are Cramér–Rao bounds from the weighted Jacobian, by default corrected for
 coloured residuals (Morelli & Klein, AIAA 95-3499; METHODS.md §2): ``M⁻¹ Sᵀ R S M⁻¹`` with the
 biased residual autocorrelation ``R`` per output and maneuver, plus the contribution of the
@@ -58,7 +73,7 @@ from typing import Any, Literal
 
 import numpy as np
 from scipy import fft as sp_fft
-from scipy.interpolate import CubicSpline
+from scipy.interpolate import BSpline, CubicSpline
 from scipy.linalg import solve_triangular
 from scipy.optimize import least_squares
 from scipy.signal import fftconvolve
@@ -127,6 +142,13 @@ IC_PARAMETERS: dict[str, ParameterInfo] = {
     "psi0": ParameterInfo("rad", 0.01, "initial heading"),
     "h0": ParameterInfo("m", 1.0, "initial altitude", ("h",)),
 }
+# spline coefficients of the within-maneuver wind deviation, named "dw_n@3[M01]"
+WIND_VARIATION_PARAMETERS: dict[str, ParameterInfo] = {
+    "dw_n": ParameterInfo("m/s", 0.5, "north wind deviation (B-spline coefficient)"),
+    "dw_e": ParameterInfo("m/s", 0.5, "east wind deviation (B-spline coefficient)"),
+    "dw_d": ParameterInfo("m/s", 0.5, "down wind deviation (B-spline coefficient)"),
+}
+_WIND = ("w_n", "w_e", "w_d")
 DEFAULT_ESTIMATE = ("b_ax", "b_ay", "b_az", "b_p", "b_q", "b_r", "k_alpha", "b_alpha", "k_beta", "b_beta", "b_V",
                     "w_n", "w_e")
 REQUIRED = ("ax", "ay", "az", "p", "q", "r", "phi", "theta", "psi")
@@ -138,6 +160,8 @@ def parameter_info(name: str) -> ParameterInfo:
         return SENSOR_PARAMETERS[base]
     if base in IC_PARAMETERS:
         return IC_PARAMETERS[base]
+    if base.split("@", 1)[0] in WIND_VARIATION_PARAMETERS:
+        return WIND_VARIATION_PARAMETERS[base.split("@", 1)[0]]
     if base.startswith("tau_") and base[4:] in OUTPUTS:
         return ParameterInfo("s", 0.01, f"time skew of {base[4:]}", (base[4:],))
     allowed = list(SENSOR_PARAMETERS) + [f"tau_{o}" for o in OUTPUTS]
@@ -167,6 +191,9 @@ class CompatibilityOptions:
         the better vertical reference).
     time_skew : outputs whose time skew is estimated (parameters ``tau_<output>``).
     initial : starting values of estimated parameters.
+    wind_variation : wind components (``w_n w_e w_d``) that vary within each maneuver (see the
+        module docstring: turbulence), as cubic B-splines with knots every
+        ``wind_knot_spacing`` [s] and a prior std ``wind_variation_sigma`` [m/s] per coefficient.
     """
 
     estimate: tuple[str, ...] = DEFAULT_ESTIMATE
@@ -183,8 +210,18 @@ class CompatibilityOptions:
     max_condition: float = 1e9  # of the weighted Jacobian; above: parameters not identifiable
     g: float = G0
     accel_at: Literal["auto", "imu", "cg"] = "auto"
+    wind_variation: tuple[str, ...] = ()
+    wind_knot_spacing: float = 3.0
+    wind_variation_sigma: float = 0.5
 
     def __post_init__(self) -> None:
+        for w in self.wind_variation:
+            if w not in _WIND:
+                raise SchemaError(f"unknown wind_variation component {w!r}{suggest(w, _WIND)}; allowed: {list(_WIND)}")
+        for k in ("wind_knot_spacing", "wind_variation_sigma"):
+            v = getattr(self, k)
+            if not (np.isfinite(v) and v > 0):
+                raise SchemaError(f"compatibility option {k} must be a positive number, got {v!r}")
         for n in (*self.estimate, *self.fixed, *self.initial):
             parameter_info(n)
         for o in (*(self.outputs or ()), *self.time_skew):
@@ -207,7 +244,7 @@ class CompatibilityOptions:
             if k not in names:
                 raise SchemaError(f"unknown compatibility option {k!r}{suggest(k, names)}")
         kw = dict(d)
-        for k in ("estimate", "per_maneuver", "time_skew", "outputs"):
+        for k in ("estimate", "per_maneuver", "time_skew", "outputs", "wind_variation"):
             if kw.get(k) is not None:
                 kw[k] = tuple(kw[k])
         return cls(**kw)
@@ -240,6 +277,9 @@ class Calibration:
     cost: float
     notes: tuple[str, ...] = ()
     options: dict[str, Any] = field(default_factory=dict)
+    # maneuver id -> {"degree", "knots", "components": {"w_n": {"coefficients", "std"}}}: the
+    # within-maneuver wind deviation (option wind_variation), about the block wind
+    wind_profiles: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         for k in ("values", "std", "std_white", "correlation"):
@@ -282,6 +322,22 @@ class Calibration:
     def wind(self) -> tuple[float, float, float]:
         return (self.value("w_n"), self.value("w_e"), self.value("w_d"))
 
+    def wind_history(self, t: np.ndarray, maneuver: str | None = None) -> np.ndarray:
+        """NED wind [m/s] at times *t* (n, 3): the block wind plus *maneuver*'s estimated
+        deviation where the calibration has one (held at its end values outside the record)."""
+        t = np.asarray(t, dtype=float)
+        W = np.tile(np.array(self.wind, dtype=float), (t.size, 1))
+        prof = self.wind_profiles.get(maneuver or "")
+        if prof:
+            knots = np.asarray(prof["knots"], dtype=float)
+            k = int(prof.get("degree", 3))
+            tc = np.clip(t, knots[k], knots[-k - 1])
+            for i, c in enumerate(_WIND):
+                comp = prof["components"].get(c)
+                if comp:
+                    W[:, i] += BSpline(knots, np.asarray(comp["coefficients"], dtype=float), k)(tc)
+        return W
+
     def summary(self) -> str:
         head = f"calibration of block {self.block or '-'} ({len(self.maneuvers)} maneuvers): "
         head += "converged" if self.success else f"FAILED: {self.message}"
@@ -296,6 +352,13 @@ class Calibration:
             lines.append(f"  {n:<16} {v: .6g} (held)")
         if self.noise_std:
             lines.append("  noise std: " + ", ".join(f"{k}={v:.3g}" for k, v in self.noise_std.items()))
+        if self.wind_profiles:
+            rms = {c: float(np.sqrt(np.mean(np.concatenate(
+                [np.square(p["components"][c]["coefficients"]) for p in self.wind_profiles.values()
+                 if c in p["components"]])))) for c in _WIND
+                if any(c in p["components"] for p in self.wind_profiles.values())}
+            lines.append(f"  wind variation in {len(self.wind_profiles)} maneuvers, rms of the spline coefficients: "
+                         + ", ".join(f"{c}={v:.3g} m/s" for c, v in rms.items()))
         lines += [f"  note: {n}" for n in self.notes]
         return "\n".join(lines)
 
@@ -307,6 +370,7 @@ class Calibration:
                            for n, v, s, w in zip(self.names, self.values, self.std, self.std_white, strict=True)},
             "correlation": self.correlation.tolist(), "held": dict(self.held), "noise_std": dict(self.noise_std),
             "fit": self.fit, "nfev": self.nfev, "cost": self.cost, "notes": list(self.notes), "options": self.options,
+            "wind_profiles": self.wind_profiles,
         }
 
     @classmethod
@@ -322,7 +386,7 @@ class Calibration:
                    col("value"), col("std"), col("std_white"), corr, dict(d.get("held", {})),
                    dict(d.get("noise_std", {})), dict(d.get("fit", {})), int(d.get("nfev", 0)),
                    float(d["cost"]) if d.get("cost") is not None else float("nan"), tuple(d.get("notes", ())),
-                   dict(d.get("options", {})))
+                   dict(d.get("options", {})), dict(d.get("wind_profiles", {})))
 
 
 # ------------------------------------------------------------------------------------------
@@ -337,6 +401,21 @@ class _Prepared:
     r_pitot: np.ndarray
     z: dict[str, np.ndarray]  # measured outputs (NaN = missing sample)
     input_sigma: np.ndarray = field(default_factory=lambda: np.zeros(6))  # noise std of ax ay az p q r
+    wind_knots: np.ndarray | None = None  # knot vector of the wind-deviation B-splines (option wind_variation)
+    wind_basis: np.ndarray | None = None  # (n, nb) their values at the samples
+
+
+WIND_SPLINE_DEGREE = 3
+
+
+def wind_spline(t: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """Cubic B-spline knot vector over ``[t0, t1]`` with interior knots about every *spacing*
+    seconds, and the basis values at *t* (n, nb); the bases sum to 1 at every sample."""
+    k = WIND_SPLINE_DEGREE
+    n_int = max(1, int(round((t[-1] - t[0]) / spacing)))
+    knots = np.concatenate([np.full(k, t[0]), np.linspace(t[0], t[-1], n_int + 1), np.full(k, t[-1])])
+    basis = BSpline.design_matrix(np.clip(t, t[0], t[-1]), knots, k).toarray()
+    return knots, np.ascontiguousarray(basis)
 
 
 def _prepare(data: Maneuver | TimeHistory, aircraft: Aircraft, opt: CompatibilityOptions, notes: list[str]) -> _Prepared:
@@ -393,7 +472,14 @@ def _model_raw(prep: _Prepared, P: Mapping[str, float], g: float) -> np.ndarray:
     om = prep.omega - np.array([P["b_p"], P["b_q"], P["b_r"]])
     quat0 = np.asarray(euler_to_quat(np.asarray(P["phi0"]), np.asarray(P["theta0"]), np.asarray(P["psi0"])), dtype=float)
     v0 = np.array([P["vn0"], P["ve0"], P["vd0"]])
-    W = np.array([P["w_n"], P["w_e"], P["w_d"]])
+    W = np.empty((prep.t.size, 3))
+    W[:] = (P["w_n"], P["w_e"], P["w_d"])
+    if prep.wind_basis is not None:
+        nb = prep.wind_basis.shape[1]
+        for i, c in enumerate(("n", "e", "d")):
+            coef = np.array([P.get(f"dw_{c}@{j}", 0.0) for j in range(nb)])
+            if coef.any():
+                W[:, i] += prep.wind_basis @ coef
     return np.asarray(_kin.outputs(prep.t, acc, om, v0, quat0, float(P.get("h0", 0.0)), float(g), W, prep.r_alpha,
                                    prep.r_beta, prep.r_pitot))
 
@@ -442,11 +528,15 @@ class _Problem:
     per-maneuver parameters), *unweighted*, so that a change of the noise weights between
     solver runs does not need a new one (the last one is cached with its parameter vector).
     Columns of the output-only parameters (scale factors, biases, skews) are analytic, the
-    others (inputs, wind, initial states) forward differences of the integration.
+    others (inputs, wind, initial states) forward differences of the integration; those of the
+    wind-deviation spline coefficients (*wv*, per maneuver) are the wind columns times the
+    basis.  Their Gaussian prior (std *prior_sigma*) adds the pseudo-residuals ``c/σ`` after
+    the data rows.
     """
 
     def __init__(self, preps: list[_Prepared], shared: list[str], own: list[str], ics: list[list[str]],
-                 held: dict[str, float], outputs: list[str], g: float) -> None:
+                 held: dict[str, float], outputs: list[str], g: float, wv: list[list[str]] | None = None,
+                 prior_sigma: float = 1.0) -> None:
         self.preps = preps
         self.shared = shared
         self.own = own
@@ -457,12 +547,17 @@ class _Problem:
         names = list(shared)
         self.idx: list[list[int]] = []
         self.keys: list[list[str]] = []
+        wv = wv or [[] for _ in preps]
+        prior: list[int] = []
         for m, p in enumerate(preps):
-            loc = [f"{n}[{p.id}]" for n in own + ics[m]]
+            loc = [f"{n}[{p.id}]" for n in own + ics[m] + wv[m]]
+            prior += list(range(len(names) + len(own) + len(ics[m]), len(names) + len(loc)))
             self.idx.append(list(range(len(shared))) + list(range(len(names), len(names) + len(loc))))
-            self.keys.append(shared + own + ics[m])
+            self.keys.append(shared + own + ics[m] + wv[m])
             names += loc
         self.names = names
+        self.prior_idx = np.asarray(prior, dtype=np.intp)
+        self.prior_sigma = float(prior_sigma)
         self.sigma = {o: _SIGMA0[o] for o in outputs}
         self.rows: list[list[tuple[str, slice]]] = []
         start = 0
@@ -477,7 +572,7 @@ class _Problem:
         self.nfev = 0
         self._res_cache: dict[bytes, list[dict[str, np.ndarray]]] = {}
         self._jac_cache: tuple[bytes, list[np.ndarray]] | None = None
-        self._gram_cache: tuple[bytes, list[list[np.ndarray]]] | None = None
+        self._gram_cache: tuple[bytes, list[list[tuple[np.ndarray, np.ndarray]]]] | None = None
 
     def params(self, theta: np.ndarray, m: int) -> dict[str, float]:
         P = {k: 0.0 for k in SENSOR_PARAMETERS}
@@ -515,7 +610,8 @@ class _Problem:
     def fun(self, theta: np.ndarray) -> np.ndarray:
         res = self.all_raw_residuals(theta)
         return np.concatenate([np.concatenate([res[m][o] / self.sigma[o] for o, _ in self.rows[m]])
-                               for m in range(len(self.preps)) if self.rows[m]] or [np.zeros(0)])
+                               for m in range(len(self.preps)) if self.rows[m]]
+                              + [theta[self.prior_idx] / self.prior_sigma])
 
     # -- Jacobian ------------------------------------------------------------------------------
     def _raw_jacobian_block(self, theta: np.ndarray, m: int) -> np.ndarray:
@@ -541,6 +637,18 @@ class _Problem:
             P2[keys[c]] += h
             dYl.append((_model_raw(p, P2, self.g)[:, cols] - Y0c) / h)
             self.nfev += 1
+        wcols = [c for c, k in enumerate(keys) if k.startswith("dw_")]
+        if wcols:  # the wind enters each sample's air data alone: d y(t)/d c_j = d y(t)/d W · B_j(t)
+            assert p.wind_basis is not None
+            dW: dict[str, np.ndarray] = {}
+            for comp in sorted({keys[c][3] for c in wcols}):
+                P2 = dict(P)
+                P2[f"w_{comp}"] += 1e-6
+                dW[comp] = (_model_raw(p, P2, self.g)[:, cols] - Y0c) / 1e-6
+                self.nfev += 1
+            for c in wcols:
+                dYl.append(dW[keys[c][3]] * p.wind_basis[:, int(keys[c].split("@")[1])][:, None])
+            integ = integ + wcols
         # d(raw outputs)/d(integrated parameters), (n, outputs, parameters)
         dY = np.stack(dYl, axis=2) if dYl else np.zeros((n, len(outs), 0))
         for i, o in enumerate(outs):
@@ -588,21 +696,41 @@ class _Problem:
         return [B * self.row_weights(m)[:, None] for m, B in enumerate(self.raw_jacobian_blocks(theta))]
 
     def jac(self, theta: np.ndarray) -> np.ndarray:
-        J = np.zeros((self.n_res, theta.size))
+        J = np.zeros((self.n_res + self.prior_idx.size, theta.size))
         row0 = 0
         for m, B in enumerate(self.jacobian_blocks(theta)):
             J[row0:row0 + B.shape[0], self.idx[m]] = B
             row0 += B.shape[0]
+        J[self.n_res + np.arange(self.prior_idx.size), self.prior_idx] = 1.0 / self.prior_sigma
         return J
 
-    def _grams(self, theta: np.ndarray) -> list[list[np.ndarray]]:
-        """``BᵀB`` of the unweighted Jacobian rows of each output of each maneuver (cached)."""
+    def _grams(self, theta: np.ndarray) -> list[list[tuple[np.ndarray, np.ndarray]]]:
+        """``BᵀB`` of the unweighted Jacobian rows of each output of each maneuver over the
+        columns that output depends on (cached): ``(columns, gram)``.  Most outputs do not see
+        most parameters (attitudes and ground speeds do not see the wind-deviation splines, nor
+        the vanes' scale factors), so the products are formed over the live columns only."""
         key = theta.tobytes()
         if self._gram_cache is None or self._gram_cache[0] != key:
             grams = []
             for m, B in enumerate(self.raw_jacobian_blocks(theta)):
                 n = self.preps[m].t.size
-                grams.append([_gram(B[i * n:(i + 1) * n]) for i in range(len(self.rows[m]))])
+                gm = []
+                for i in range(len(self.rows[m])):
+                    Bi = B[i * n:(i + 1) * n]
+                    mag = np.abs(Bi)
+                    peak = mag.max(axis=0)
+                    live = np.flatnonzero(peak > 0.0)
+                    Bl = np.ascontiguousarray(Bi[:, live])
+                    # row support of each column: below 1e-15 of its peak a column counts as
+                    # zero (a delayed spline column decays by ~0.27 per sample past its support)
+                    nz = mag[:, live] > 1e-15 * peak[live]
+                    lo = np.argmax(nz, axis=0)
+                    hi = n - np.argmax(nz[::-1], axis=0)
+                    if np.sum(hi - lo) < 0.7 * n * live.size:  # sparse enough to pay off
+                        gm.append((live, _kin.support_gram(Bl, lo.astype(np.int64), hi.astype(np.int64))))
+                    else:
+                        gm.append((live, _gram(Bl)))
+                grams.append(gm)
             self._gram_cache = (key, grams)
         return self._gram_cache[1]
 
@@ -621,10 +749,14 @@ class _Problem:
             gm = np.zeros(ix.size)
             for i, (o, _) in enumerate(self.rows[m]):
                 w2 = 1.0 / self.sigma[o] ** 2
-                Nm += w2 * grams[m][i]
-                gm += w2 * (B[i * n:(i + 1) * n].T @ res[m][o])
+                live, G = grams[m][i]
+                Nm[np.ix_(live, live)] += w2 * G
+                gm[live] += w2 * (B[i * n:(i + 1) * n, live].T @ res[m][o])
             N[np.ix_(ix, ix)] += Nm
             gr[ix] += gm
+        w2p = 1.0 / self.prior_sigma**2
+        N[self.prior_idx, self.prior_idx] += w2p
+        gr[self.prior_idx] += w2p * theta[self.prior_idx]
         return N, gr, r
 
 
@@ -956,7 +1088,15 @@ def calibrate(
     own = [n for n in estimate if n in opt.per_maneuver]
     has_h = "h" in present
     ics = [[k for k in IC_PARAMETERS if k != "h0" or ("h" in p.z)] for p in preps]
-    prob = _Problem(preps, shared, own, ics, held, outputs, opt.g)
+    wv: list[list[str]] = [[] for _ in preps]
+    air_data = present & {"V", "alpha_vane", "beta_vane"}
+    if opt.wind_variation and not air_data:
+        notes.append("wind_variation ignored: no air-data output (V, alpha_vane, beta_vane) sees the wind")
+    elif opt.wind_variation:
+        for m, p in enumerate(preps):
+            p.wind_knots, p.wind_basis = wind_spline(p.t, opt.wind_knot_spacing)
+            wv[m] = [f"d{c}@{j}" for c in opt.wind_variation for j in range(p.wind_basis.shape[1])]
+    prob = _Problem(preps, shared, own, ics, held, outputs, opt.g, wv, opt.wind_variation_sigma)
     P0 = {**{k: 0.0 for k in SENSOR_PARAMETERS}, **held, **{k: float(opt.initial.get(k, 0.0)) for k in estimate}}
     x0 = []
     for n in prob.names:
@@ -964,19 +1104,37 @@ def calibrate(
         if base in IC_PARAMETERS:
             m = ids.index(mid[:-1])
             x0.append(_initial_ics(preps[m], P0, has_h and "h" in preps[m].z)[base])
+        elif base.startswith("dw_"):
+            x0.append(0.0)
         else:
             x0.append(P0[base])
     theta = np.array(x0, dtype=float)
     x_scale = np.array([parameter_info(n).typical for n in prob.names])
     opts_dict = opt.to_dict()
 
+    # the wind-deviation coefficients go to Calibration.wind_profiles, the rest to names/values
+    keep = np.array([i for i, n in enumerate(prob.names) if not n.startswith("dw_")], dtype=np.intp)
+    kept_names = tuple(prob.names[i] for i in keep)
+
+    def profiles(theta_: np.ndarray, std_: np.ndarray) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for m, p in enumerate(preps):
+            if not wv[m] or p.wind_knots is None:
+                continue
+            comps: dict[str, dict[str, list[float]]] = {}
+            for c in opt.wind_variation:
+                ix = [prob.idx[m][prob.keys[m].index(k)] for k in wv[m] if k.startswith(f"d{c}@")]
+                comps[c] = {"coefficients": [float(v) for v in theta_[ix]], "std": [float(v) for v in std_[ix]]}
+            out[p.id] = {"degree": WIND_SPLINE_DEGREE, "knots": [float(v) for v in p.wind_knots], "components": comps}
+        return out
+
     def failed(msg: str, theta_: np.ndarray) -> Calibration:
         full = f"data compatibility of block {block or '-'} ({', '.join(ids)}) did not converge: {msg}; data left uncorrected"
         warnings.warn(full, RuntimeWarning, stacklevel=3)
         log.warning(full)
-        nan = np.full(theta_.size, np.nan)
-        return Calibration(False, msg, tuple(ids), block, tuple(prob.names), theta_, nan, nan,
-                           np.full((theta_.size, theta_.size), np.nan), held, dict(prob.sigma), {}, prob.nfev,
+        nan = np.full(keep.size, np.nan)
+        return Calibration(False, msg, tuple(ids), block, kept_names, theta_[keep], nan, nan,
+                           np.full((keep.size, keep.size), np.nan), held, dict(prob.sigma), {}, prob.nfev,
                            float("nan"), tuple(notes), opts_dict)
 
     res = None
@@ -1017,7 +1175,12 @@ def calibrate(
                       f"{cond:.3g}; weakest combination involves {', '.join(prob.names[i] for i in weak)})", theta)
     Minv = ((vec / lam) @ vec.T) / np.outer(d, d)
     cov_w = Minv
-    cov = Minv @ _colored_information(prob, theta) @ Minv if opt.colored_residuals else cov_w
+    if opt.colored_residuals:
+        A = _colored_information(prob, theta)
+        A[prob.prior_idx, prob.prior_idx] += 1.0 / prob.prior_sigma**2  # the prior's own information
+        cov = Minv @ A @ Minv
+    else:
+        cov = cov_w
     if opt.input_noise and opt.input_noise_draws > 0:
         cov = cov + _input_noise_covariance(prob, theta, Minv, opt.input_noise_draws)
     std_w = np.sqrt(np.diag(cov_w))
@@ -1031,8 +1194,9 @@ def calibrate(
             fit[p.id][o] = {"rms": float(np.sqrt(np.mean(d[ok] ** 2))), "mean": float(np.mean(d[ok])),
                             "rms_measured": float(np.sqrt(np.mean((p.z[o][ok] - np.mean(p.z[o][ok])) ** 2)))}
     msg = str(getattr(res, "message", "converged"))
-    cal = Calibration(True, msg, tuple(ids), block, tuple(prob.names), theta, std, std_w, corr, held,
-                      dict(prob.sigma), fit, prob.nfev, float(0.5 * r @ r), tuple(notes), opts_dict)
+    cal = Calibration(True, msg, tuple(ids), block, kept_names, theta[keep], std[keep], std_w[keep],
+                      corr[np.ix_(keep, keep)], held, dict(prob.sigma), fit, prob.nfev, float(0.5 * r @ r), tuple(notes),
+                      opts_dict, profiles(theta, std))
     log.info("%s", cal.summary())
     return cal
 
@@ -1051,7 +1215,8 @@ def apply_calibration(
     Corrects ``ax ay az`` (at the CG), ``p q r``, ``phi theta psi``, ``V`` (and ``mach``,
     ``qbar`` in proportion), recomputes ``alpha``/``beta`` at the CG from the corrected vanes
     (the vane channels themselves keep their measured values), α̇, β̇ and the stability-axis
-    quantities, and adds constant ``wind_n wind_e wind_d`` channels.  Estimated time skews are
+    quantities, and adds ``wind_n wind_e wind_d`` channels (the block wind, plus the maneuver's
+    estimated deviation when the calibration has one).  Estimated time skews are
     removed from their channels.
 
     A failed calibration returns *data*'s history unchanged, with a ``RuntimeWarning``.
@@ -1108,6 +1273,7 @@ def apply_calibration(
         th1 = th.with_channels(new)
     if "V" in th1 and "alpha" in th1 and "beta" in th1:
         new.update(stability_channels(th1, aircraft, derivative, stage=STAGE))
-    for k, w in zip(("wind_n", "wind_e", "wind_d"), calibration.wind, strict=True):
-        new[k] = Channel(np.full(th.n, w), "m/s", STAGE)
+    W = calibration.wind_history(np.asarray(th.t), mid)
+    for i, k in enumerate(("wind_n", "wind_e", "wind_d")):
+        new[k] = Channel(np.ascontiguousarray(W[:, i]), "m/s", STAGE)
     return th.with_channels(new)
