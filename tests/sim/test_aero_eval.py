@@ -14,7 +14,16 @@ from numba import njit
 
 from aerofit.aero.compiled import eval_body_coefficients
 from aerofit.campaign import s3b
-from aerofit.sim._aero import TermAero, contract_theta, eval_term_aero, eval_term_aero_rates, term_aero
+from aerofit.sim._aero import (
+    TermAero,
+    contract_theta,
+    eval_plan,
+    eval_plan_rates,
+    eval_term_aero,
+    eval_term_aero_rates,
+    make_plan,
+    term_aero,
+)
 from aerofit.sim._layout import N_VAR, V_ADOT, V_BDOT, VARIABLES
 
 
@@ -25,8 +34,22 @@ def _both(X, theta, thc, active, ca, ta):  # type: ignore[no-untyped-def]
     raw = np.empty((n, 6))
     con = np.empty((n, 6))
     upd = np.empty((n, 6))
+    pln = np.empty((n, 6))
+    pup = np.empty((n, 6))
     o = np.empty(6)
+    plan = make_plan(theta, active, ta)
     for i in range(n):
+        x = X[i].copy()
+        eval_plan(x, plan, active, ta, o)
+        pln[i] = o
+        a, b = x[V_ADOT], x[V_BDOT]
+        x[V_ADOT] = 0.0
+        x[V_BDOT] = 0.0
+        eval_plan(x, plan, active, ta, o)
+        x[V_ADOT] = a
+        x[V_BDOT] = b
+        eval_plan_rates(x, plan, active, ta, o)
+        pup[i] = o
         x = X[i].copy()
         eval_body_coefficients(x, theta, active, ca, o)
         ref[i] = o
@@ -42,7 +65,7 @@ def _both(X, theta, thc, active, ca, ta):  # type: ignore[no-untyped-def]
         x[V_BDOT] = b
         eval_term_aero_rates(x, thc, active, ta, o)
         upd[i] = o
-    return ref, raw, con, upd
+    return ref, raw, con, upd, pln, pup
 
 
 def test_term_evaluator_matches_aero_kernel():
@@ -64,9 +87,12 @@ def test_term_evaluator_matches_aero_kernel():
             act = np.asarray(model.active_mask(meta), dtype=np.bool_)
             theta = np.asarray(model.theta) * (1 + 0.1 * rng.standard_normal(len(model.theta)))
             thc = contract_theta(theta, ta)
-            ref, raw, con, upd = _both(X, theta, thc, act, ca, ta)
+            ref, raw, con, upd, pln, pup = _both(X, theta, thc, act, ca, ta)
             scale = np.maximum(np.max(np.abs(ref), axis=0), 1e-3)
             assert np.max(np.abs(raw - ref) / scale) < 1e-12
             assert np.max(np.abs(con - ref) / scale) < 1e-11
             assert np.max(np.abs(upd - ref) / scale) < 1e-11
+            # the per-trajectory plan (what the simulator runs)
+            assert np.max(np.abs(pln - ref) / scale) < 1e-11
+            assert np.max(np.abs(pup - ref) / scale) < 1e-11
             assert np.max(np.abs(ref)) > 0.1

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 from numba import njit, prange
 
+from ..sim._aero import prepare_theta
 from ..sim._integrate import check_state, interp_inputs
 from ..sim._layout import I_GUST, I_WIND, N_AUX, N_IN, N_OUT, N_STATE, N_VAR, ST_OK
 from ..sim.eom import derivative
@@ -112,6 +113,7 @@ def run_one_override(x0, U, OV, mask, n, dt, nsub, theta, active, ca, ac, g_n1, 
     every derivative evaluation.  One call site each for the (inlined, large) derivative and the
     override, as in the simulator's kernel: numba compiles one copy instead of five.
     """
+    plan = prepare_theta(theta, active, ca)
     x = x0.copy()
     xt = np.empty(N_STATE)
     K = np.empty((4, N_STATE))
@@ -151,7 +153,7 @@ def run_one_override(x0, U, OV, mask, n, dt, nsub, theta, active, ca, ac, g_n1, 
                 interp_inputs(U, k, f, n, dt, u, ud)
                 _interp_ov(OV, k, f, n, ov)
                 apply_override(xt, u, ov, mask)
-                derivative(xt, u, ud, theta, active, ca, ac, g_n1, g_mach, g_alt, table, K[st], aux, var, coef)
+                derivative(xt, u, ud, plan, active, ca, ac, g_n1, g_mach, g_alt, table, K[st], aux, var, coef)
                 if st == 0 and s == 0:
                     status = check_state(x, aux, ac)
                     if status != ST_OK:

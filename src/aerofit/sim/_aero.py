@@ -1,6 +1,7 @@
 """Force-model abstraction for the aerodynamic coefficients inside the compiled kernels.
 
-The kernels call :func:`aero_eval` ``(x, theta, active, ca, out, cos_a, sin_a)``; numba picks the
+The kernels call :func:`aero_eval` ``(x, plan, active, ca, out, cos_a, sin_a)``, with ``plan``
+made once per trajectory by :func:`prepare_theta` ``(theta, active, ca)``; numba picks the
 implementation from the type of ``ca`` at compile time, so a new model representation plugs
 in without touching the equations of motion:
 
@@ -12,6 +13,10 @@ in without touching the equations of motion:
   monomials and a flag for terms that use ``adothat``/``bdothat``, evaluated without any
   allocation (the simulator calls the model 4-8 times per RK4 step per trajectory).  It gives
   the values of ``aerofit.aero.compiled.eval_body_coefficients`` (tests/sim check this).
+  Per trajectory, :func:`make_plan` folds theta, the mask and the constant factors of the
+  regressors into a short list (a dense linear part, then one interval cubic per spline term,
+  terms on the same knots sharing one interval look-up by table instead of search); terms it
+  cannot fold run through the general per-term code (:func:`eval_term_aero`'s).
 * ``CompiledAero`` itself is still accepted and runs through the aero package's kernel.
 
 :func:`aero_eval_rates` is the α̇ pass of :mod:`aerofit.sim.eom`: *out* holds the model's
@@ -115,6 +120,15 @@ class TermAero(NamedTuple):
     t_cdim: np.ndarray  # int64[T] the spline dimension of a contracted (one-dimensional) term
     n_theta: int  # P
     n_contracted: int  # length of the contracted tables
+    # ---- the per-trajectory evaluation plan (make_plan) ----
+    t_kind: np.ndarray  # int64[T] 0: c·theta·x_v or c·theta (dense linear part); 1: plan entry; 2: general
+    t_group: np.ndarray  # int64[T] interval group of a plan entry's spline dimension (-1: none)
+    g_var: np.ndarray  # int64[G] variable of interval group g
+    g_nk: np.ndarray  # int64[G] its number of knots
+    g_knots: np.ndarray  # float64[G, KMAX] its knots
+    g_inv: np.ndarray  # float64[G] 1 / cell width of its interval-lookup table
+    g_ncell: np.ndarray  # int64[G] cells of the table
+    g_cell: np.ndarray  # int64[G, NC] interval at each cell's lower edge (a lower bound, see _locate)
 
 
 _CA_FIELDS = ("force_mode", "moment_mode", "t_slot", "t_poff", "t_dim_var", "t_nk", "knots", "poly",
@@ -179,6 +193,8 @@ def term_aero(ca: Any) -> Any:
             key = (int(dv[i, 0]), tuple(float(v) for v in kn[i, 0, :nk[i, 0]]))
             t_kgroup[i] = keys.setdefault(key, len(keys))
     t_all = np.argsort(np.where(t_kgroup < 0, len(keys), t_kgroup), kind="stable").astype(np.int64)
+    t_kind, t_group, groups = _plan_kinds(T, dv, nk, kn, t_rvar, t_rate, t_coff, t_cdim)
+    g_var, g_nk, g_knots, g_inv, g_ncell, g_cell = _interval_tables(groups, kn.shape[2])
     return TermAero(
         int(ca.force_mode), int(ca.moment_mode), np.ascontiguousarray(ca.t_slot, dtype=np.int64),
         np.ascontiguousarray(ca.t_poff, dtype=np.int64), np.ascontiguousarray(ca.t_dim_var, dtype=np.int64),
@@ -188,7 +204,78 @@ def term_aero(ca: Any) -> Any:
         np.where(m_atoms >= 0, m_atoms % NV, -1).astype(np.int64), np.where(m_atoms >= 0, m_atoms // NV, -1).astype(np.int64),
         t_rate, t_all, t_kgroup, t_rvar, t_rcoef, np.flatnonzero(t_rate).astype(np.int64),
         t_coff, t_cdim, n_theta, n_c,
+        t_kind, t_group, g_var, g_nk, g_knots, g_inv, g_ncell, g_cell,
     )
+
+
+_RATE_VARS = (V_ADOT, V_BDOT)
+_NCELL_MAX = 4096
+
+
+def _plan_kinds(T: int, dv: np.ndarray, nk: np.ndarray, kn: np.ndarray, t_rvar: np.ndarray, t_rate: np.ndarray,
+                t_coff: np.ndarray, t_cdim: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[tuple[int, np.ndarray]]]:
+    """How :func:`make_plan` treats each term, and the (variable, knots) interval groups.
+
+    Kind 0: no spline dimension and a regressor c or c·x_v (one number per trajectory in a
+    dense 6 × (1 + NV) matrix).  Kind 1: a plan entry -- no spline dimension or one contracted
+    spline dimension whose variable is not a rate, with any regressor not depending on the rates
+    except c·adothat / c·bdothat.  Kind 2: everything else (general per-term code).
+    """
+    t_kind = np.full(T, 2, dtype=np.int64)
+    t_group = -np.ones(T, dtype=np.int64)
+    keys: dict[tuple[int, tuple[float, ...]], int] = {}
+    groups: list[tuple[int, np.ndarray]] = []
+    for i in range(T):
+        used = [j for j in range(2) if dv[i, j] >= 0 and nk[i, j] > 1]
+        simple = t_rvar[i] >= -1
+        if not used and simple:
+            t_kind[i] = 0
+        elif not used and not t_rate[i]:
+            t_kind[i] = 1
+        elif len(used) == 1 and t_coff[i] >= 0 and int(dv[i, used[0]]) not in _RATE_VARS \
+                and (simple or not t_rate[i]):
+            j = used[0]
+            knots = np.asarray(kn[i, j, :nk[i, j]], dtype=np.float64)
+            key = (int(dv[i, j]), tuple(float(v) for v in knots))
+            if key not in keys:
+                keys[key] = len(groups)
+                groups.append((int(dv[i, j]), knots))
+            t_kind[i] = 1
+            t_group[i] = keys[key]
+    return t_kind, t_group, groups
+
+
+def _interval_tables(groups: list[tuple[int, np.ndarray]], kmax: int) -> tuple[np.ndarray, ...]:
+    """Per interval group: a uniform table of cells no wider than the narrowest interval, each
+    holding the interval at its lower edge, so that locating x takes one multiplication and at
+    most a step or two of correction (exact: :func:`_locate` checks against the knots)."""
+    G = len(groups)
+    g_var = np.zeros(G, dtype=np.int64)
+    g_nk = np.zeros(G, dtype=np.int64)
+    g_knots = np.zeros((G, max(kmax, 1)))
+    g_inv = np.zeros(G)
+    g_ncell = np.ones(G, dtype=np.int64)
+    cells: list[np.ndarray] = []
+    for g, (v, knots) in enumerate(groups):
+        K = knots.size
+        g_var[g], g_nk[g] = v, K
+        g_knots[g, :K] = knots
+        span = float(knots[-1] - knots[0])
+        dmin = float(np.min(np.diff(knots))) if K > 1 else 0.0
+        if not (span > 0.0 and dmin > 0.0 and np.isfinite(span)):
+            cells.append(np.zeros(1, dtype=np.int64))
+            continue
+        nc = int(min(_NCELL_MAX, np.ceil(span / dmin) + 1))
+        width = span / nc
+        edges = knots[0] + width * np.arange(nc)
+        # interval s = #{knots[1 .. K-2] < x} at each edge
+        cells.append(np.searchsorted(knots[1:K - 1], edges, side="left").astype(np.int64))
+        g_inv[g] = 1.0 / width
+        g_ncell[g] = nc
+    g_cell = np.zeros((G, max([c.size for c in cells], default=1)), dtype=np.int64)
+    for g, c in enumerate(cells):
+        g_cell[g, :c.size] = c
+    return g_var, g_nk, g_knots, g_inv, g_ncell, g_cell
 
 
 @njit(cache=True, error_model="numpy", nogil=True, inline="always")
@@ -255,9 +342,10 @@ def _to_body(force_mode, moment_mode, cs, sn, c0, c1, c2, c3, c4, c5, out, add):
 
 
 @njit(cache=True, error_model="numpy", nogil=True, inline="always")
-def _accumulate(x, theta, active, ca, rates):  # type: ignore[no-untyped-def]
-    """Model-axis slot sums (6) of the active terms; with *rates* only the terms that
-    use adothat/bdothat, as (value at x) - (value at x with adothat = bdothat = 0).
+def _accumulate(x, theta, active, ca, idx, rates):  # type: ignore[no-untyped-def]
+    """Model-axis slot sums (6) of the active terms among *idx* (all terms: ``ca.t_all``); with
+    *rates* the terms *idx* (``ca.t_rate_idx``: those that use adothat/bdothat) as (value at x) -
+    (value at x with adothat = bdothat = 0).
 
     One flat loop on purpose: numba takes and drops a reference to every array handed to an
     inlined helper, which here would cost more than the arithmetic.
@@ -272,7 +360,6 @@ def _accumulate(x, theta, active, ca, rates):  # type: ignore[no-untyped-def]
     c0 = c1 = c2 = c3 = c4 = c5 = 0.0
     t_kgroup = ca.t_kgroup
     g_last, s_last, dx_last = -1, 0, 0.0  # the last first-dimension interval found (full pass only)
-    idx = ca.t_rate_idx if rates else ca.t_all
     for ii in range(idx.shape[0]):
         i = idx[ii]
         if not active[i]:
@@ -403,14 +490,14 @@ def _accumulate(x, theta, active, ca, rates):  # type: ignore[no-untyped-def]
 @njit(cache=True, error_model="numpy", nogil=True)
 def eval_term_aero_cs(x, theta, active, ca, out, cs, sn):  # type: ignore[no-untyped-def]
     """:func:`eval_term_aero` with cos α, sin α given (the derivative has them)."""
-    c0, c1, c2, c3, c4, c5 = _accumulate(x, theta, active, ca, False)
+    c0, c1, c2, c3, c4, c5 = _accumulate(x, theta, active, ca, ca.t_all, False)
     _to_body(ca.force_mode, ca.moment_mode, cs, sn, c0, c1, c2, c3, c4, c5, out, False)
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
 def eval_term_aero_rates_cs(x, theta, active, ca, out, cs, sn):  # type: ignore[no-untyped-def]
     """:func:`eval_term_aero_rates` with cos α, sin α given."""
-    c0, c1, c2, c3, c4, c5 = _accumulate(x, theta, active, ca, True)
+    c0, c1, c2, c3, c4, c5 = _accumulate(x, theta, active, ca, ca.t_rate_idx, True)
     _to_body(ca.force_mode, ca.moment_mode, cs, sn, c0, c1, c2, c3, c4, c5, out, True)
 
 
@@ -427,6 +514,293 @@ def eval_term_aero(x, theta, active, ca, out):  # type: ignore[no-untyped-def]
 def eval_term_aero_rates(x, theta, active, ca, out):  # type: ignore[no-untyped-def]
     """Add to *out* the change of the α̇/β̇ terms from adothat = bdothat = 0 to x's values."""
     eval_term_aero_rates_cs(x, theta, active, ca, out, math.cos(x[0]), math.sin(x[0]))
+
+
+# ---- the evaluation plan ----------------------------------------------------------------
+# Built once per trajectory from (theta, active mask): everything that does not change along the
+# trajectory is folded in, so that one evaluation is a short loop over the active terms only.
+#
+# pf (float64): [0:6] constants of the six slots, [6 + 6 v + slot] the weight of variable v
+#   (terms of kind 0), then contract_theta(theta) (for the general terms), then per entry either
+#   one value (no spline) or K-1 interval cubics (4 coefficients each, the regressor's constant
+#   factor folded in; entries of one group with the same slot and variable summed).
+# pi (int64): header (see _H_*), then the variables with a nonzero weight, then the entries
+#   (group, slot, regressor variable (-1: constant, -2: the term's monomials), pf offset, term),
+#   sorted by group, then the entries whose regressor is c·adothat or c·bdothat, then the
+#   general terms (kind 2) and among them those that use the rates.
+_H_NLIN, _H_NENT, _H_NRENT, _H_NGEN, _H_NGENR, _H_THC, _H_NTHC = range(7)
+_HDR = 8
+_ENT = 5
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def make_plan(theta, active, ca):  # type: ignore[no-untyped-def]
+    """The evaluation plan (pf, pi) of a :class:`TermAero` for one parameter vector and mask."""
+    T = ca.t_slot.shape[0]
+    P = ca.n_theta
+    thc = contract_theta(theta, ca)
+    nthc = thc.shape[0]
+    nw = 6 + 6 * N_VAR
+    W = np.zeros(nw)
+    ent_g = np.empty(T, dtype=np.int64)
+    ent_s = np.empty(T, dtype=np.int64)
+    ent_v = np.empty(T, dtype=np.int64)
+    ent_o = np.empty(T, dtype=np.int64)
+    ent_t = np.empty(T, dtype=np.int64)
+    vals = np.zeros(T + ca.n_contracted)  # entry values / cubics
+    nv = 0
+    ne = 0
+    G = ca.g_nk.shape[0]
+    for g in range(-1, G):
+        first = ne
+        for i in range(T):
+            if not active[i] or ca.t_kind[i] != 1 or ca.t_group[i] != g:
+                continue
+            rv = ca.t_rvar[i]
+            c = ca.t_rcoef[i] if rv >= -1 else 1.0
+            e = -1
+            if rv >= -1 and g >= 0:
+                for ee in range(first, ne):
+                    if ent_s[ee] == ca.t_slot[i] and ent_v[ee] == rv:
+                        e = ee
+                        break
+            if e < 0:
+                e = ne
+                ne += 1
+                ent_g[e], ent_s[e], ent_v[e], ent_t[e] = g, ca.t_slot[i], rv, i
+                ent_o[e] = nv
+                nv += 1 if g < 0 else 4 * (ca.g_nk[g] - 1)
+            o = ent_o[e]
+            if g < 0:
+                vals[o] += c * theta[ca.t_poff[i]]
+            else:
+                co = P + ca.t_coff[i]
+                for k in range(4 * (ca.g_nk[g] - 1)):
+                    vals[o + k] += c * thc[co + k]
+    for i in range(T):
+        if active[i] and ca.t_kind[i] == 0:
+            rv = ca.t_rvar[i]
+            w = ca.t_rcoef[i] * theta[ca.t_poff[i]]
+            if rv >= 0:
+                W[6 + 6 * rv + ca.t_slot[i]] += w
+            else:
+                W[ca.t_slot[i]] += w
+    nlin = 0
+    lin = np.empty(N_VAR, dtype=np.int64)
+    for v in range(N_VAR):
+        nz = False
+        for sl in range(6):
+            nz = nz or W[6 + 6 * v + sl] != 0.0
+        if nz:
+            lin[nlin] = v
+            nlin += 1
+    nrent = 0
+    rent = np.empty(max(ne, 1), dtype=np.int64)
+    for e in range(ne):
+        if ent_v[e] == V_ADOT or ent_v[e] == V_BDOT:
+            rent[nrent] = e
+            nrent += 1
+    ngen = 0
+    ngenr = 0
+    gen = np.empty(T, dtype=np.int64)
+    genr = np.empty(T, dtype=np.int64)
+    for ii in range(T):
+        i = ca.t_all[ii]
+        if active[i] and ca.t_kind[i] == 2:
+            gen[ngen] = i
+            ngen += 1
+            if ca.t_rate[i]:
+                genr[ngenr] = i
+                ngenr += 1
+    pf = np.empty(nw + nthc + nv)
+    pf[:nw] = W
+    pf[nw:nw + nthc] = thc
+    pf[nw + nthc:] = vals[:nv]
+    pi = np.empty(_HDR + nlin + _ENT * ne + nrent + ngen + ngenr, dtype=np.int64)
+    pi[:_HDR] = 0
+    pi[_H_NLIN], pi[_H_NENT], pi[_H_NRENT], pi[_H_NGEN], pi[_H_NGENR] = nlin, ne, nrent, ngen, ngenr
+    pi[_H_THC], pi[_H_NTHC] = nw, nthc
+    o = _HDR
+    pi[o:o + nlin] = lin[:nlin]
+    o += nlin
+    for e in range(ne):
+        pi[o], pi[o + 1], pi[o + 2] = ent_g[e], ent_s[e], ent_v[e]
+        pi[o + 3], pi[o + 4] = nw + nthc + ent_o[e], ent_t[e]
+        o += _ENT
+    pi[o:o + nrent] = rent[:nrent]
+    o += nrent
+    pi[o:o + ngen] = gen[:ngen]
+    o += ngen
+    pi[o:o + ngenr] = genr[:ngenr]
+    return pf, pi
+
+
+@njit(cache=True, error_model="numpy", nogil=True, inline="always")
+def _locate(ca, g, x):  # type: ignore[no-untyped-def]
+    """(interval, x - its left knot) of *x* on group *g*'s knots, x clamped to them: the interval
+    ``aerofit.aero.compiled._basis`` picks, #{knots[1 .. K-2] < x}, by table and correction."""
+    K = ca.g_nk[g]
+    k0 = ca.g_knots[g, 0]
+    k1 = ca.g_knots[g, K - 1]
+    xv = x if x > k0 else k0  # NaN -> k0 (keeps the index in range; the state check flags NaN)
+    xv = xv if xv < k1 else k1
+    c = int((xv - k0) * ca.g_inv[g])
+    nc = ca.g_ncell[g]
+    if c > nc - 1:
+        c = nc - 1
+    s = ca.g_cell[g, c]
+    while s < K - 2 and ca.g_knots[g, s + 1] < xv:
+        s += 1
+    while s > 0 and ca.g_knots[g, s] >= xv:
+        s -= 1
+    return s, xv - ca.g_knots[g, s]
+
+
+@njit(cache=True, error_model="numpy", nogil=True, inline="always")
+def _monomials(x, ca, i):  # type: ignore[no-untyped-def]
+    """Regressor of term *i*: the sum of its monomials of atoms."""
+    reg = 0.0
+    for m in range(ca.t_mono[i], ca.t_mono[i + 1]):
+        v = ca.m_coef[m]
+        for a in range(ca.m_var.shape[1]):
+            iv = ca.m_var[m, a]
+            if iv < 0:
+                break
+            f = ca.m_fn[m, a]
+            xv = x[iv]
+            if f == 0:
+                v *= xv
+            elif f == 1:
+                v *= abs(xv)
+            elif f == 2:
+                v *= math.sin(xv)
+            else:
+                v *= math.cos(xv)
+        reg += v
+    return reg
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _general(x, thc, active, ca, idx, rates):  # type: ignore[no-untyped-def]
+    """Slot sums of the general terms *idx* (a call of its own: rare, and large)."""
+    return _accumulate(x, thc, active, ca, idx, rates)
+
+
+@njit(cache=True, error_model="numpy", nogil=True, inline="always")
+def plan_eval(x, plan, active, ca, out, cs, sn):  # type: ignore[no-untyped-def]
+    """Body-axis coefficients of a :class:`TermAero` at variables *x* by its plan (into *out*)."""
+    pf, pi = plan
+    nlin = pi[_H_NLIN]
+    c0, c1, c2, c3, c4, c5 = pf[0], pf[1], pf[2], pf[3], pf[4], pf[5]
+    for j in range(nlin):
+        v = pi[_HDR + j]
+        xv = x[v]
+        o = 6 + 6 * v
+        c0 += pf[o] * xv
+        c1 += pf[o + 1] * xv
+        c2 += pf[o + 2] * xv
+        c3 += pf[o + 3] * xv
+        c4 += pf[o + 4] * xv
+        c5 += pf[o + 5] * xv
+    out[0], out[1], out[2], out[3], out[4], out[5] = c0, c1, c2, c3, c4, c5
+    r = _HDR + nlin
+    g_last = -2
+    s = 0
+    dx = 0.0
+    for _e in range(pi[_H_NENT]):
+        g = pi[r]
+        o = pi[r + 3]
+        if g >= 0:
+            if g != g_last:
+                s, dx = _locate(ca, g, x[ca.g_var[g]])
+                g_last = g
+            o += 4 * s
+            val = ((pf[o] * dx + pf[o + 1]) * dx + pf[o + 2]) * dx + pf[o + 3]
+        else:
+            val = pf[o]
+        rv = pi[r + 2]
+        if rv >= 0:
+            val *= x[rv]
+        elif rv == -2:
+            val *= _monomials(x, ca, pi[r + 4])
+        out[pi[r + 1]] += val
+        r += _ENT
+    ngen = pi[_H_NGEN]
+    if ngen > 0:
+        r += pi[_H_NRENT]
+        thc = pf[pi[_H_THC]:pi[_H_THC] + pi[_H_NTHC]]
+        g0, g1, g2, g3, g4, g5 = _general(x, thc, active, ca, pi[r:r + ngen], False)
+        out[0] += g0
+        out[1] += g1
+        out[2] += g2
+        out[3] += g3
+        out[4] += g4
+        out[5] += g5
+    _to_body(ca.force_mode, ca.moment_mode, cs, sn, out[0], out[1], out[2], out[3], out[4], out[5], out, False)
+
+
+@njit(cache=True, error_model="numpy", nogil=True, inline="always")
+def plan_eval_rates(x, plan, active, ca, out, cs, sn):  # type: ignore[no-untyped-def]
+    """Add to *out* the change of the α̇/β̇ terms from adothat = bdothat = 0 to x's values."""
+    pf, pi = plan
+    a, b = x[V_ADOT], x[V_BDOT]
+    oa, ob = 6 + 6 * V_ADOT, 6 + 6 * V_BDOT
+    c0 = pf[oa] * a + pf[ob] * b
+    c1 = pf[oa + 1] * a + pf[ob + 1] * b
+    c2 = pf[oa + 2] * a + pf[ob + 2] * b
+    c3 = pf[oa + 3] * a + pf[ob + 3] * b
+    c4 = pf[oa + 4] * a + pf[ob + 4] * b
+    c5 = pf[oa + 5] * a + pf[ob + 5] * b
+    e0 = _HDR + pi[_H_NLIN]
+    r = e0 + _ENT * pi[_H_NENT]
+    for j in range(pi[_H_NRENT]):
+        re = e0 + _ENT * pi[r + j]
+        g = pi[re]
+        o = pi[re + 3]
+        if g >= 0:
+            s, dx = _locate(ca, g, x[ca.g_var[g]])
+            o += 4 * s
+            val = ((pf[o] * dx + pf[o + 1]) * dx + pf[o + 2]) * dx + pf[o + 3]
+        else:
+            val = pf[o]
+        val *= x[pi[re + 2]]
+        sl = pi[re + 1]
+        if sl == 0:
+            c0 += val
+        elif sl == 1:
+            c1 += val
+        elif sl == 2:
+            c2 += val
+        elif sl == 3:
+            c3 += val
+        elif sl == 4:
+            c4 += val
+        else:
+            c5 += val
+    ngenr = pi[_H_NGENR]
+    if ngenr > 0:
+        r += pi[_H_NRENT] + pi[_H_NGEN]
+        thc = pf[pi[_H_THC]:pi[_H_THC] + pi[_H_NTHC]]
+        g0, g1, g2, g3, g4, g5 = _general(x, thc, active, ca, pi[r:r + ngenr], True)
+        c0 += g0
+        c1 += g1
+        c2 += g2
+        c3 += g3
+        c4 += g4
+        c5 += g5
+    _to_body(ca.force_mode, ca.moment_mode, cs, sn, c0, c1, c2, c3, c4, c5, out, True)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def eval_plan(x, plan, active, ca, out):  # type: ignore[no-untyped-def]
+    """:func:`plan_eval` as a function of its own (tests)."""
+    plan_eval(x, plan, active, ca, out, math.cos(x[0]), math.sin(x[0]))
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def eval_plan_rates(x, plan, active, ca, out):  # type: ignore[no-untyped-def]
+    """:func:`plan_eval_rates` as a function of its own (tests)."""
+    plan_eval_rates(x, plan, active, ca, out, math.cos(x[0]), math.sin(x[0]))
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
@@ -454,19 +828,20 @@ def eval_linear(x, theta, out):  # type: ignore[no-untyped-def]
     out[5] = c5
 
 
-def aero_eval(x, theta, active, ca, out, cos_a, sin_a):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Compiled dispatch target; only callable from numba code."""
+def aero_eval(x, plan, active, ca, out, cos_a, sin_a):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Compiled dispatch target; only callable from numba code.  *plan* is :func:`prepare_theta`'s."""
     raise NotImplementedError("aero_eval is only available inside numba-compiled code")
 
 
-def aero_eval_rates(x, theta, active, ca, out, cos_a, sin_a):  # type: ignore[no-untyped-def]  # pragma: no cover
+def aero_eval_rates(x, plan, active, ca, out, cos_a, sin_a):  # type: ignore[no-untyped-def]  # pragma: no cover
     """Compiled dispatch target (the α̇ pass, see module doc); only callable from numba code."""
     raise NotImplementedError("aero_eval_rates is only available inside numba-compiled code")
 
 
-def prepare_theta(theta, ca):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Compiled dispatch target: the parameter vector the kernels evaluate *ca* with (once per
-    trajectory); theta itself, or :func:`contract_theta` for a :class:`TermAero`."""
+def prepare_theta(theta, active, ca):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Compiled dispatch target: what the kernels evaluate *ca* with, made once per trajectory:
+    a pair (float64 array, int64 array) -- :func:`make_plan` for a :class:`TermAero`, else
+    (theta, empty)."""
     raise NotImplementedError("prepare_theta is only available inside numba-compiled code")
 
 
@@ -475,44 +850,44 @@ def _is_class(ca: types.Type, cls: object) -> bool:
 
 
 @overload(aero_eval, inline="always")
-def _aero_eval_overload(x, theta, active, ca, out, cos_a, sin_a):  # type: ignore[no-untyped-def]
+def _aero_eval_overload(x, plan, active, ca, out, cos_a, sin_a):  # type: ignore[no-untyped-def]
     if _is_class(ca, LinearAero):
-        def impl_linear(x, theta, active, ca, out, cos_a, sin_a):  # type: ignore[no-untyped-def]
-            eval_linear(x, theta, out)
+        def impl_linear(x, plan, active, ca, out, cos_a, sin_a):  # type: ignore[no-untyped-def]
+            eval_linear(x, plan[0], out)
         return impl_linear
     if _is_class(ca, TermAero):
-        def impl_fast(x, theta, active, ca, out, cos_a, sin_a):  # type: ignore[no-untyped-def]
-            eval_term_aero_cs(x, theta, active, ca, out, cos_a, sin_a)
+        def impl_fast(x, plan, active, ca, out, cos_a, sin_a):  # type: ignore[no-untyped-def]
+            plan_eval(x, plan, active, ca, out, cos_a, sin_a)
         return impl_fast
     if _is_class(ca, _CompiledAero):
         fn = _eval_term_model
 
-        def impl_term(x, theta, active, ca, out, cos_a, sin_a):  # type: ignore[no-untyped-def]
-            fn(x, theta, active, ca, out)
+        def impl_term(x, plan, active, ca, out, cos_a, sin_a):  # type: ignore[no-untyped-def]
+            fn(x, plan[0], active, ca, out)
         return impl_term
     return None
 
 
 @overload(aero_eval_rates, inline="always")
-def _aero_eval_rates_overload(x, theta, active, ca, out, cos_a, sin_a):  # type: ignore[no-untyped-def]
+def _aero_eval_rates_overload(x, plan, active, ca, out, cos_a, sin_a):  # type: ignore[no-untyped-def]
     if _is_class(ca, TermAero):
-        def impl_fast(x, theta, active, ca, out, cos_a, sin_a):  # type: ignore[no-untyped-def]
-            eval_term_aero_rates_cs(x, theta, active, ca, out, cos_a, sin_a)
+        def impl_fast(x, plan, active, ca, out, cos_a, sin_a):  # type: ignore[no-untyped-def]
+            plan_eval_rates(x, plan, active, ca, out, cos_a, sin_a)
         return impl_fast
 
     # other models: evaluate again in full
-    def impl_full(x, theta, active, ca, out, cos_a, sin_a):  # type: ignore[no-untyped-def]
-        aero_eval(x, theta, active, ca, out, cos_a, sin_a)
+    def impl_full(x, plan, active, ca, out, cos_a, sin_a):  # type: ignore[no-untyped-def]
+        aero_eval(x, plan, active, ca, out, cos_a, sin_a)
     return impl_full
 
 
 @overload(prepare_theta, inline="always")
-def _prepare_theta_overload(theta, ca):  # type: ignore[no-untyped-def]
+def _prepare_theta_overload(theta, active, ca):  # type: ignore[no-untyped-def]
     if _is_class(ca, TermAero):
-        def impl_contract(theta, ca):  # type: ignore[no-untyped-def]
-            return contract_theta(theta, ca)
-        return impl_contract
+        def impl_plan(theta, active, ca):  # type: ignore[no-untyped-def]
+            return make_plan(theta, active, ca)
+        return impl_plan
 
-    def impl_same(theta, ca):  # type: ignore[no-untyped-def]
-        return theta
+    def impl_same(theta, active, ca):  # type: ignore[no-untyped-def]
+        return theta, np.empty(0, dtype=np.int64)
     return impl_same

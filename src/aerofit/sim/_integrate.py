@@ -109,10 +109,10 @@ def run_one(x0, U, n, dt, nsub, theta, active, ca, ac, g_n1, g_mach, g_alt, tabl
     var = borrow(work[o:o + N_VAR])
     o += N_VAR
     coef = borrow(work[o:o + 6])
-    # the model's parameters in the form its evaluation wants (contracted spline tables for a
-    # term model), made once per trajectory and kept alive like ``work``
-    thp = prepare_theta(theta, ca)
-    theta = borrow(thp)
+    # the model's parameters in the form its evaluation wants (the plan of a term model), made
+    # once per trajectory and kept alive like ``work``
+    thp = prepare_theta(theta, active, ca)
+    plan = borrow(thp)
     # the arguments are kept alive by the caller
     U, active, ca, ac = borrow(U), borrow(active), borrow(ca), borrow(ac)
     g_n1, g_mach, g_alt, table = borrow(g_n1), borrow(g_mach), borrow(g_alt), borrow(table)
@@ -141,7 +141,7 @@ def run_one(x0, U, n, dt, nsub, theta, active, ca, ac, g_n1, g_mach, g_alt, tabl
                     for i in range(N_STATE):
                         xt[i] = x[i] + h * K[2, i]
                 interp_inputs(U, k, f, n, dt, u, ud)
-                derivative(xt, u, ud, theta, active, ca, ac, g_n1, g_mach, g_alt, table, K[st], aux, var, coef)
+                derivative(xt, u, ud, plan, active, ca, ac, g_n1, g_mach, g_alt, table, K[st], aux, var, coef)
                 if st == 0 and s == 0:
                     status = check_state(x, aux, ac)
                     if status != ST_OK:
@@ -164,7 +164,7 @@ def run_one(x0, U, n, dt, nsub, theta, active, ca, ac, g_n1, g_mach, g_alt, tabl
                 states[kk, i] = np.nan
             for i in range(N_OUT):
                 outputs[kk, i] = np.nan
-    work[0] += 0.0 * thp[0]  # keeps ``work`` and ``thp`` alive until here (see above)
+    work[0] += 0.0 * (thp[0].size + thp[1].size)  # keeps ``work`` and ``thp`` alive until here (see above)
     return status, fail
 
 
@@ -191,7 +191,7 @@ def derivative_at(x, U, k, f, n, dt, theta, active, ca, ac, g_n1, g_mach, g_alt,
     coef = np.empty(6)
     out = np.empty(N_OUT)
     interp_inputs(U, k, f, n, dt, u, ud)
-    thp = prepare_theta(theta, ca)
-    derivative(x, u, ud, thp, active, ca, ac, g_n1, g_mach, g_alt, table, xdot, aux, var, coef)
+    plan = prepare_theta(theta, active, ca)
+    derivative(x, u, ud, plan, active, ca, ac, g_n1, g_mach, g_alt, table, xdot, aux, var, coef)
     sensor_outputs(x, xdot, aux, u, ac, out)
     return xdot, aux, out

@@ -165,8 +165,10 @@ def thrust_lookup(n1, mach, h, g_n1, g_mach, g_alt, table):  # type: ignore[no-u
 
 
 @njit(**_INL)
-def derivative(x, u, ud, theta, active, ca, ac, g_n1, g_mach, g_alt, table, xdot, aux, var, coef):  # type: ignore[no-untyped-def]
+def derivative(x, u, ud, plan, active, ca, ac, g_n1, g_mach, g_alt, table, xdot, aux, var, coef):  # type: ignore[no-untyped-def]
     """State derivative *xdot* (13) at state *x* with inputs *u* (N_IN) and their rates *ud*.
+
+    *plan* is the aero model's parameters as :func:`aerofit.sim._aero.prepare_theta` makes them.
 
     *aux* (N_AUX) receives air data, coefficients, forces and specific force for the sensor
     model; *var* (N_VAR) and *coef* (6) are scratch buffers.
@@ -269,9 +271,9 @@ def derivative(x, u, ud, theta, active, ca, ac, g_n1, g_mach, g_alt, table, xdot
     bdot = 0.0
     for it in range(npass):
         if it == 0:
-            aero_eval(var, theta, active, ca, coef, ca_, sa_)
+            aero_eval(var, plan, active, ca, coef, ca_, sa_)
         else:
-            aero_eval_rates(var, theta, active, ca, coef, ca_, sa_)
+            aero_eval_rates(var, plan, active, ca, coef, ca_, sa_)
         udot = (qS * coef[0] + fpx) / m + gx - (q * wb - r * vb)
         vdot = (qS * coef[1] + fpy) / m + gy - (r * ub - p * wb)
         wdot = (qS * coef[2] + fpz) / m + gz - (p * vb - q * ub)
