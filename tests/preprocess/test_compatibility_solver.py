@@ -140,3 +140,28 @@ def test_fast_path_agrees_with_scipy_lm_and_truth(short_block) -> None:  # type:
     for k in ("b_ax", "b_az", "b_q", "k_alpha", "b_alpha", "b_V", "tau_alpha_vane"):
         v, s = fast.value(k), fast.std_of(k)
         assert abs(v - getattr(ERRORS, k)) < 3.5 * s, (k, v, getattr(ERRORS, k), s)
+
+
+def test_arrow_cholesky_solve_equals_dense_solve() -> None:
+    """Block elimination of a block-arrow SPD system = a dense solve (analytic identity), and a
+    matrix that is not positive definite is reported as such (None), like a dense Cholesky."""
+    from aerofit.preprocess.compatibility import _arrow_cholesky_solve
+
+    rng = np.random.default_rng(3)
+    shared, sizes = 5, (7, 12, 4)
+    n = shared + sum(sizes)
+    blocks, start = [], shared
+    J = np.zeros((400, n))
+    J[:, :shared] = rng.standard_normal((400, shared))
+    for k, m in enumerate(sizes):  # each block's columns touch their own rows only
+        rows = slice(100 * (k + 1), 100 * (k + 2))
+        J[rows, start:start + m] = rng.standard_normal((100, m))
+        blocks.append(np.arange(start, start + m))
+        start += m
+    A = J.T @ J + 1e-3 * np.eye(n)
+    b = rng.standard_normal(n)
+    x = _arrow_cholesky_solve(A, b, blocks)
+    assert x is not None
+    np.testing.assert_allclose(x, np.linalg.solve(A, b), rtol=1e-10, atol=1e-12)
+    A[blocks[1][0], blocks[1][0]] = -1.0
+    assert _arrow_cholesky_solve(A, b, blocks) is None

@@ -77,6 +77,7 @@ from scipy.interpolate import BSpline, CubicSpline
 from scipy.linalg import solve_triangular
 from scipy.optimize import least_squares
 from scipy.signal import fftconvolve
+from threadpoolctl import threadpool_limits
 
 from ..aircraft import Aircraft
 from ..atmosphere import G0
@@ -637,18 +638,20 @@ class _Problem:
             P2[keys[c]] += h
             dYl.append((_model_raw(p, P2, self.g)[:, cols] - Y0c) / h)
             self.nfev += 1
-        wcols = [c for c, k in enumerate(keys) if k.startswith("dw_")]
-        if wcols:  # the wind enters each sample's air data alone: d y(t)/d c_j = d y(t)/d W · B_j(t)
+        # the wind enters each sample's air data alone: d y(t)/d c_j = d y(t)/d W · B_j(t), so the
+        # spline columns need one difference per wind component, and only the air-data outputs
+        # see them
+        dW: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        for comp in ("n", "e", "d"):
+            wc = [c for c, k in enumerate(keys) if k.startswith(f"dw_{comp}@")]
+            if not wc:
+                continue
             assert p.wind_basis is not None
-            dW: dict[str, np.ndarray] = {}
-            for comp in sorted({keys[c][3] for c in wcols}):
-                P2 = dict(P)
-                P2[f"w_{comp}"] += 1e-6
-                dW[comp] = (_model_raw(p, P2, self.g)[:, cols] - Y0c) / 1e-6
-                self.nfev += 1
-            for c in wcols:
-                dYl.append(dW[keys[c][3]] * p.wind_basis[:, int(keys[c].split("@")[1])][:, None])
-            integ = integ + wcols
+            P2 = dict(P)
+            P2[f"w_{comp}"] += 1e-6
+            self.nfev += 1
+            js = np.array([int(keys[c].split("@")[1]) for c in wc])
+            dW[comp] = ((_model_raw(p, P2, self.g)[:, cols] - Y0c) / 1e-6, np.array(wc), js)
         # d(raw outputs)/d(integrated parameters), (n, outputs, parameters)
         dY = np.stack(dYl, axis=2) if dYl else np.zeros((n, len(outs), 0))
         for i, o in enumerate(outs):
@@ -657,6 +660,11 @@ class _Problem:
             G = B[i * n:(i + 1) * n]  # filled with d y_o / d key (sign flipped at the end)
             G[:, integ] = scale * dY[:, i, :]
             live = list(integ)
+            for dy_dw, w_cols, w_js in dW.values():
+                if np.any(dy_dw[:, i]):
+                    assert p.wind_basis is not None
+                    G[:, w_cols] = (scale * dy_dw[:, i])[:, None] * p.wind_basis[:, w_js]
+                    live += [int(c) for c in w_cols]
             if ks in keys:
                 G[:, keys.index(ks)] = Y0[:, _COLUMN[o]]
                 live.append(keys.index(ks))
@@ -820,7 +828,7 @@ _STALL_DECREMENT = 1e-4
 def normal_solver(fun: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, jac: Callable[[np.ndarray], np.ndarray], *,
                   x_scale: np.ndarray, max_nfev: int,
                   normal: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None,
-                  tol: float = 1e-6) -> SolverResult:
+                  tol: float = 1e-6, blocks: Sequence[np.ndarray] | None = None) -> SolverResult:
     """Levenberg–Marquardt on the normal equations ``(JᵀJ + λ diag JᵀJ) δ = −Jᵀr`` (default solver).
 
     With few parameters and many residuals, forming ``JᵀJ`` (maneuver by maneuver when
@@ -834,7 +842,11 @@ def normal_solver(fun: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, jac: 
     standard errors or less in every direction (≈1.4e-3 σ for the default), whatever the
     residual weights.  *max_nfev* counts residual evaluations (the Jacobian's not included).
     *x_scale* is accepted for the interface; Marquardt's scaling makes the iteration
-    invariant to it.
+    invariant to it.  *blocks* (index arrays, disjoint) declares the normal matrix
+    block-arrow shaped: parameters of different blocks never share a residual (each maneuver's
+    initial states and wind splines), the others are shared; the systems are then solved by
+    eliminating each block (:func:`_arrow_cholesky_solve`), which costs the blocks' sizes
+    cubed instead of the total's.
     """
     del x_scale
 
@@ -846,6 +858,8 @@ def normal_solver(fun: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, jac: 
         return J.T @ J, J.T @ r_, r_
 
     def chol_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+        if blocks:
+            return _arrow_cholesky_solve(A, b, blocks)
         try:
             c = np.linalg.cholesky(A)
         except np.linalg.LinAlgError:
@@ -915,6 +929,38 @@ def normal_solver(fun: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, jac: 
 
 
 normal_solver.uses_normal_equations = True  # type: ignore[attr-defined]
+
+
+def _arrow_cholesky_solve(A: np.ndarray, b: np.ndarray, blocks: Sequence[np.ndarray]) -> np.ndarray | None:
+    """Solve the symmetric positive definite ``A x = b`` whose off-diagonal coupling between
+    *blocks* is zero (block-arrow: the remaining indices are the shared "arrow head"), by
+    Cholesky factors of each block and of the Schur complement of the shared part.  Returns
+    None when any factor fails (not positive definite), like a failed dense Cholesky."""
+    n = b.size
+    local = np.zeros(n, dtype=bool)
+    for ix in blocks:
+        local[ix] = True
+    sh = np.flatnonzero(~local)
+    S = A[np.ix_(sh, sh)].copy()
+    rhs = b[sh].copy()
+    facs = []
+    try:
+        for ix in blocks:
+            c = np.linalg.cholesky(A[np.ix_(ix, ix)])
+            Ams = A[np.ix_(ix, sh)]
+            X = solve_triangular(c.T, solve_triangular(c, np.column_stack([Ams, b[ix]]), lower=True), lower=False)
+            S -= Ams.T @ X[:, :-1]
+            rhs -= Ams.T @ X[:, -1]
+            facs.append((ix, X))
+        cs = np.linalg.cholesky(S) if sh.size else np.zeros((0, 0))
+    except np.linalg.LinAlgError:
+        return None
+    x = np.empty(n)
+    xs = solve_triangular(cs.T, solve_triangular(cs, rhs, lower=True), lower=False) if sh.size else np.zeros(0)
+    x[sh] = xs
+    for ix, X in facs:
+        x[ix] = X[:, -1] - X[:, :-1] @ xs
+    return x
 
 
 def _initial_ics(p: _Prepared, P: Mapping[str, float], has_h: bool) -> dict[str, float]:
@@ -1049,6 +1095,21 @@ def calibrate(
         ``success=False`` (with a warning) when the solver did not converge, the result is
         not finite, or the parameters are not identifiable from the data.
     """
+    # The products here are small (hundreds of columns): BLAS threads gain nothing on them and,
+    # on a busy machine or beside other workers, lose a great deal waiting for each other
+    # (a block of the demo campaign: 87 s with OpenBLAS threads at load 6, 14 s with one).
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _calibrate(maneuvers, aircraft, options, solver=solver, block=block)
+
+
+def _calibrate(
+    maneuvers: Sequence[Maneuver | TimeHistory],
+    aircraft: Aircraft,
+    options: CompatibilityOptions | None,
+    *,
+    solver: Solver | None,
+    block: str | None,
+) -> Calibration:
     opt = options or CompatibilityOptions()
     solve = solver or normal_solver
     if not maneuvers:
@@ -1130,7 +1191,7 @@ def calibrate(
 
     def failed(msg: str, theta_: np.ndarray) -> Calibration:
         full = f"data compatibility of block {block or '-'} ({', '.join(ids)}) did not converge: {msg}; data left uncorrected"
-        warnings.warn(full, RuntimeWarning, stacklevel=3)
+        warnings.warn(full, RuntimeWarning, stacklevel=4)
         log.warning(full)
         nan = np.full(keep.size, np.nan)
         return Calibration(False, msg, tuple(ids), block, kept_names, theta_[keep], nan, nan,
@@ -1142,6 +1203,9 @@ def calibrate(
         try:
             with np.errstate(invalid="ignore", over="ignore"):
                 extra: dict[str, Any] = {"normal": prob.normal} if getattr(solve, "uses_normal_equations", False) else {}
+                if solve is normal_solver:  # each maneuver's own parameters form a block
+                    extra["blocks"] = [np.asarray(ix[len(shared):], dtype=np.intp) for ix in prob.idx
+                                       if len(ix) > len(shared)]
                 res = solve(prob.fun, theta, prob.jac, x_scale=x_scale, max_nfev=opt.max_nfev, **extra)
         except (ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:
             return failed(f"solver error: {exc}", theta)
