@@ -129,3 +129,27 @@ def test_profiles_round_trip_and_reach_the_corrected_channels(gusty) -> None:  #
     assert np.ptp(W[:, 1]) > 0.3  # it varies: the gust is in the corrected data's wind channels
     # a maneuver without a profile gets the block wind
     np.testing.assert_allclose(varying.wind_history(t[:5], "OTHER"), np.tile(varying.wind, (5, 1)))
+
+
+def test_dryden_correlated_prior_whitens_its_covariance_and_recovers_the_errors(gusty) -> None:  # type: ignore[no-untyped-def]
+    """wind_scale_length: coefficients correlated as Dryden turbulence (transverse form).
+    Known answers: L⁻¹ K L⁻ᵀ = I for the documented K; on the gusty flights every checked
+    estimate within 3 σ (measured: within 1 σ; b_V's σ 0.12 m/s is wider than with
+    independent coefficients, 0.075)."""
+    from aerofit.preprocess.compatibility import dryden_prior_whitener, wind_spline
+
+    t = np.arange(0.0, 20.0, 0.02)
+    knots, _ = wind_spline(t, 2.0)
+    Li = dryden_prior_whitener(knots, 0.5, 533.0, 150.0)
+    g = np.array([knots[j + 1:j + 4].mean() for j in range(knots.size - 4)])
+    xi = 150.0 * np.abs(g[:, None] - g[None, :]) / 533.0
+    K = 0.25 * np.exp(-xi) * (1 - xi / 2) + 0.25e-6 * np.eye(g.size)
+    np.testing.assert_allclose(Li @ K @ Li.T, np.eye(g.size), atol=1e-9)
+    ac, _, pre, *_ = gusty
+    cal = calibrate(pre, ac, CompatibilityOptions(input_noise_draws=20, estimate=(*CHECKED, "w_n", "w_e"),
+                                                  wind_variation=("w_n", "w_e", "w_d"), wind_knot_spacing=2.0,
+                                                  wind_variation_sigma=0.5, wind_scale_length=533.0), block="B1")
+    assert cal.success, cal.message
+    for k in CHECKED:
+        v, s = cal.value(k), cal.std_of(k)
+        assert abs(v - getattr(ERRORS, k)) < 3 * s, (k, v, getattr(ERRORS, k), s)

@@ -194,7 +194,10 @@ class CompatibilityOptions:
     initial : starting values of estimated parameters.
     wind_variation : wind components (``w_n w_e w_d``) that vary within each maneuver (see the
         module docstring: turbulence), as cubic B-splines with knots every
-        ``wind_knot_spacing`` [s] and a prior std ``wind_variation_sigma`` [m/s] per coefficient.
+        ``wind_knot_spacing`` [s] and a prior std ``wind_variation_sigma`` [m/s] per coefficient;
+        with ``wind_scale_length`` [m] the coefficients are correlated as Dryden turbulence of
+        that scale length is (frozen turbulence at the maneuver's mean airspeed, the transverse
+        correlation function ``σ² e^(−ξ)(1 − ξ/2)``, ``ξ = V|Δt|/L``), else independent.
     """
 
     estimate: tuple[str, ...] = DEFAULT_ESTIMATE
@@ -214,13 +217,16 @@ class CompatibilityOptions:
     wind_variation: tuple[str, ...] = ()
     wind_knot_spacing: float = 3.0
     wind_variation_sigma: float = 0.5
+    wind_scale_length: float | None = None
 
     def __post_init__(self) -> None:
         for w in self.wind_variation:
             if w not in _WIND:
                 raise SchemaError(f"unknown wind_variation component {w!r}{suggest(w, _WIND)}; allowed: {list(_WIND)}")
-        for k in ("wind_knot_spacing", "wind_variation_sigma"):
+        for k in ("wind_knot_spacing", "wind_variation_sigma", "wind_scale_length"):
             v = getattr(self, k)
+            if v is None and k == "wind_scale_length":
+                continue
             if not (np.isfinite(v) and v > 0):
                 raise SchemaError(f"compatibility option {k} must be a positive number, got {v!r}")
         for n in (*self.estimate, *self.fixed, *self.initial):
@@ -409,6 +415,19 @@ class _Prepared:
 WIND_SPLINE_DEGREE = 3
 
 
+def dryden_prior_whitener(knots: np.ndarray, sigma: float, scale_length: float, V: float) -> np.ndarray:
+    """``L⁻¹`` of the prior covariance ``K = LLᵀ`` of the wind-spline coefficients: Dryden's
+    transverse correlation ``σ² e^(−ξ)(1 − ξ/2)``, ``ξ = V|Δt|/L``, between the coefficients'
+    Greville abscissae (where each coefficient acts), a 1e-6 relative nugget for conditioning."""
+    k = WIND_SPLINE_DEGREE
+    nb = knots.size - k - 1
+    g = np.array([knots[j + 1:j + k + 1].mean() for j in range(nb)])
+    xi = V * np.abs(g[:, None] - g[None, :]) / scale_length
+    K = sigma**2 * np.exp(-xi) * (1.0 - 0.5 * xi) + 1e-6 * sigma**2 * np.eye(nb)
+    c = np.linalg.cholesky(K)
+    return np.asarray(solve_triangular(c, np.eye(nb), lower=True))
+
+
 def wind_spline(t: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
     """Cubic B-spline knot vector over ``[t0, t1]`` with interior knots about every *spacing*
     seconds, and the basis values at *t* (n, nb); the bases sum to 1 at every sample."""
@@ -531,13 +550,16 @@ class _Problem:
     Columns of the output-only parameters (scale factors, biases, skews) are analytic, the
     others (inputs, wind, initial states) forward differences of the integration; those of the
     wind-deviation spline coefficients (*wv*, per maneuver) are the wind columns times the
-    basis.  Their Gaussian prior (std *prior_sigma*) adds the pseudo-residuals ``c/σ`` after
-    the data rows.
+    basis.  Their Gaussian prior adds pseudo-residuals ``L⁻¹c`` after the data rows, one
+    group per maneuver and component (*priors*: maneuver index, component → ``L⁻¹`` with
+    ``LLᵀ`` the prior covariance of its coefficients; default independent, std
+    *prior_sigma*).
     """
 
     def __init__(self, preps: list[_Prepared], shared: list[str], own: list[str], ics: list[list[str]],
                  held: dict[str, float], outputs: list[str], g: float, wv: list[list[str]] | None = None,
-                 prior_sigma: float = 1.0) -> None:
+                 prior_sigma: float = 1.0,
+                 priors: Mapping[tuple[int, str], np.ndarray] | None = None) -> None:
         self.preps = preps
         self.shared = shared
         self.own = own
@@ -558,7 +580,15 @@ class _Problem:
             names += loc
         self.names = names
         self.prior_idx = np.asarray(prior, dtype=np.intp)
-        self.prior_sigma = float(prior_sigma)
+        # (indices, L⁻¹) per maneuver and wind component
+        self.priors: list[tuple[np.ndarray, np.ndarray]] = []
+        for m in range(len(preps)):
+            for comp in ("n", "e", "d"):
+                ix = np.array([self.idx[m][c] for c, k in enumerate(self.keys[m]) if k.startswith(f"dw_{comp}@")],
+                              dtype=np.intp)
+                if ix.size:
+                    Li = (priors or {}).get((m, comp))
+                    self.priors.append((ix, np.eye(ix.size) / float(prior_sigma) if Li is None else np.asarray(Li)))
         self.sigma = {o: _SIGMA0[o] for o in outputs}
         self.rows: list[list[tuple[str, slice]]] = []
         start = 0
@@ -612,7 +642,7 @@ class _Problem:
         res = self.all_raw_residuals(theta)
         return np.concatenate([np.concatenate([res[m][o] / self.sigma[o] for o, _ in self.rows[m]])
                                for m in range(len(self.preps)) if self.rows[m]]
-                              + [theta[self.prior_idx] / self.prior_sigma])
+                              + [Li @ theta[ix] for ix, Li in self.priors])
 
     # -- Jacobian ------------------------------------------------------------------------------
     def _raw_jacobian_block(self, theta: np.ndarray, m: int) -> np.ndarray:
@@ -709,7 +739,10 @@ class _Problem:
         for m, B in enumerate(self.jacobian_blocks(theta)):
             J[row0:row0 + B.shape[0], self.idx[m]] = B
             row0 += B.shape[0]
-        J[self.n_res + np.arange(self.prior_idx.size), self.prior_idx] = 1.0 / self.prior_sigma
+        row = self.n_res
+        for ix, Li in self.priors:
+            J[row:row + ix.size, ix] = Li
+            row += ix.size
         return J
 
     def _grams(self, theta: np.ndarray) -> list[list[tuple[np.ndarray, np.ndarray]]]:
@@ -762,9 +795,10 @@ class _Problem:
                 gm[live] += w2 * (B[i * n:(i + 1) * n, live].T @ res[m][o])
             N[np.ix_(ix, ix)] += Nm
             gr[ix] += gm
-        w2p = 1.0 / self.prior_sigma**2
-        N[self.prior_idx, self.prior_idx] += w2p
-        gr[self.prior_idx] += w2p * theta[self.prior_idx]
+        for ix, Li in self.priors:
+            Kinv = Li.T @ Li
+            N[np.ix_(ix, ix)] += Kinv
+            gr[ix] += Kinv @ theta[ix]
         return N, gr, r
 
 
@@ -1157,7 +1191,16 @@ def _calibrate(
         for m, p in enumerate(preps):
             p.wind_knots, p.wind_basis = wind_spline(p.t, opt.wind_knot_spacing)
             wv[m] = [f"d{c}@{j}" for c in opt.wind_variation for j in range(p.wind_basis.shape[1])]
-    prob = _Problem(preps, shared, own, ics, held, outputs, opt.g, wv, opt.wind_variation_sigma)
+    priors: dict[tuple[int, str], np.ndarray] = {}
+    if opt.wind_scale_length is not None:
+        for m, p in enumerate(preps):
+            if p.wind_knots is None:
+                continue
+            V = float(np.nanmean(p.z["V"])) if "V" in p.z else 100.0
+            Li = dryden_prior_whitener(p.wind_knots, opt.wind_variation_sigma, opt.wind_scale_length, V)
+            for c in opt.wind_variation:
+                priors[(m, c[2])] = Li
+    prob = _Problem(preps, shared, own, ics, held, outputs, opt.g, wv, opt.wind_variation_sigma, priors)
     P0 = {**{k: 0.0 for k in SENSOR_PARAMETERS}, **held, **{k: float(opt.initial.get(k, 0.0)) for k in estimate}}
     x0 = []
     for n in prob.names:
@@ -1241,7 +1284,8 @@ def _calibrate(
     cov_w = Minv
     if opt.colored_residuals:
         A = _colored_information(prob, theta)
-        A[prob.prior_idx, prob.prior_idx] += 1.0 / prob.prior_sigma**2  # the prior's own information
+        for ix, Li in prob.priors:  # the prior's own information
+            A[np.ix_(ix, ix)] += Li.T @ Li
         cov = Minv @ A @ Minv
     else:
         cov = cov_w
