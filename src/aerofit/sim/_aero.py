@@ -521,16 +521,20 @@ def eval_term_aero_rates(x, theta, active, ca, out):  # type: ignore[no-untyped-
 # trajectory is folded in, so that one evaluation is a short loop over the active terms only.
 #
 # pf (float64): [0:6] constants of the six slots, [6 + 6 v + slot] the weight of variable v
-#   (terms of kind 0), then contract_theta(theta) (for the general terms), then per entry either
-#   one value (no spline) or K-1 interval cubics (4 coefficients each, the regressor's constant
-#   factor folded in; entries of one group with the same slot and variable summed).
-# pi (int64): header (see _H_*), then the variables with a nonzero weight, then the entries
-#   (group, slot, regressor variable (-1: constant, -2: the term's monomials), pf offset, term),
-#   sorted by group, then the entries whose regressor is c·adothat or c·bdothat, then the
-#   general terms (kind 2) and among them those that use the rates.
-_H_NLIN, _H_NENT, _H_NRENT, _H_NGEN, _H_NGENR, _H_THC, _H_NTHC = range(7)
-_HDR = 8
-_ENT = 5
+#   (terms of kind 0), then contract_theta(theta) (for the general terms), then per interval
+#   group the interval cubics of its entries, interval-major ([s][entry][4]: the entries one
+#   evaluation reads lie together), the regressor's constant factor folded in and entries with
+#   the same slot and variable summed; then one value per entry without a spline.
+# pi (int64): header (_H_*), the variables with a nonzero weight, the groups (group, entries,
+#   pf offset, first entry), the spline entries (slot, regressor variable (-1: constant, -2: the
+#   term's monomials), term) sorted by slot within a group, the entries without a spline (slot,
+#   pf offset, term, and when the regressor is one monomial of at most two atoms x or |x|:
+#   variable, function, variable (-1: none), function; else -2, 0, -1, 0), the entries
+#   whose regressor is c·adothat or c·bdothat (group, slot, variable, pf offset at interval 0,
+#   stride), then the general terms (kind 2) and among them those that use the rates.
+_H_NLIN, _H_NGRP, _H_NENT, _H_NSOLO, _H_NRENT, _H_NGEN, _H_NGENR, _H_THC, _H_NTHC = range(9)
+_HDR = 10
+_SOLO = 7
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
@@ -542,41 +546,6 @@ def make_plan(theta, active, ca):  # type: ignore[no-untyped-def]
     nthc = thc.shape[0]
     nw = 6 + 6 * N_VAR
     W = np.zeros(nw)
-    ent_g = np.empty(T, dtype=np.int64)
-    ent_s = np.empty(T, dtype=np.int64)
-    ent_v = np.empty(T, dtype=np.int64)
-    ent_o = np.empty(T, dtype=np.int64)
-    ent_t = np.empty(T, dtype=np.int64)
-    vals = np.zeros(T + ca.n_contracted)  # entry values / cubics
-    nv = 0
-    ne = 0
-    G = ca.g_nk.shape[0]
-    for g in range(-1, G):
-        first = ne
-        for i in range(T):
-            if not active[i] or ca.t_kind[i] != 1 or ca.t_group[i] != g:
-                continue
-            rv = ca.t_rvar[i]
-            c = ca.t_rcoef[i] if rv >= -1 else 1.0
-            e = -1
-            if rv >= -1 and g >= 0:
-                for ee in range(first, ne):
-                    if ent_s[ee] == ca.t_slot[i] and ent_v[ee] == rv:
-                        e = ee
-                        break
-            if e < 0:
-                e = ne
-                ne += 1
-                ent_g[e], ent_s[e], ent_v[e], ent_t[e] = g, ca.t_slot[i], rv, i
-                ent_o[e] = nv
-                nv += 1 if g < 0 else 4 * (ca.g_nk[g] - 1)
-            o = ent_o[e]
-            if g < 0:
-                vals[o] += c * theta[ca.t_poff[i]]
-            else:
-                co = P + ca.t_coff[i]
-                for k in range(4 * (ca.g_nk[g] - 1)):
-                    vals[o + k] += c * thc[co + k]
     for i in range(T):
         if active[i] and ca.t_kind[i] == 0:
             rv = ca.t_rvar[i]
@@ -594,11 +563,62 @@ def make_plan(theta, active, ca):  # type: ignore[no-untyped-def]
         if nz:
             lin[nlin] = v
             nlin += 1
+    # spline entries, group by group, same (slot, variable) merged
+    G = ca.g_nk.shape[0]
+    wmax = 4 * max(ca.kmax - 1, 1)
+    ent_s = np.empty(T, dtype=np.int64)
+    ent_v = np.empty(T, dtype=np.int64)
+    ent_t = np.empty(T, dtype=np.int64)
+    ent_c = np.zeros((T, wmax))
+    grp = np.empty((G, 4), dtype=np.int64)  # group, entries, pf offset, first entry
+    ngrp = 0
+    ne = 0
+    nspl = 0  # floats of the spline blocks
+    for g in range(G):
+        first = ne
+        nb = 4 * (ca.g_nk[g] - 1)
+        for i in range(T):
+            if not active[i] or ca.t_kind[i] != 1 or ca.t_group[i] != g:
+                continue
+            rv = ca.t_rvar[i]
+            c = ca.t_rcoef[i] if rv >= -1 else 1.0
+            e = -1
+            if rv >= -1:
+                for ee in range(first, ne):
+                    if ent_s[ee] == ca.t_slot[i] and ent_v[ee] == rv:
+                        e = ee
+                        break
+            if e < 0:
+                e = ne
+                ne += 1
+                ent_s[e], ent_v[e], ent_t[e] = ca.t_slot[i], rv, i
+            co = P + ca.t_coff[i]
+            for k in range(nb):
+                ent_c[e, k] += c * thc[co + k]
+        # slot order within the group (insertion sort; a few entries): one running sum per slot
+        for e in range(first + 1, ne):
+            ee = e
+            while ee > first and ent_s[ee - 1] > ent_s[ee]:
+                ent_s[ee - 1], ent_s[ee] = ent_s[ee], ent_s[ee - 1]
+                ent_v[ee - 1], ent_v[ee] = ent_v[ee], ent_v[ee - 1]
+                ent_t[ee - 1], ent_t[ee] = ent_t[ee], ent_t[ee - 1]
+                for k in range(nb):
+                    ent_c[ee - 1, k], ent_c[ee, k] = ent_c[ee, k], ent_c[ee - 1, k]
+                ee -= 1
+        if ne > first:
+            grp[ngrp, 0], grp[ngrp, 1], grp[ngrp, 2], grp[ngrp, 3] = g, ne - first, nw + nthc + nspl, first
+            ngrp += 1
+            nspl += nb * (ne - first)
+    nsolo = 0
+    solo_s = np.empty(T, dtype=np.int64)
+    solo_t = np.empty(T, dtype=np.int64)
+    for i in range(T):
+        if active[i] and ca.t_kind[i] == 1 and ca.t_group[i] < 0:
+            solo_s[nsolo], solo_t[nsolo] = ca.t_slot[i], i
+            nsolo += 1
     nrent = 0
-    rent = np.empty(max(ne, 1), dtype=np.int64)
     for e in range(ne):
         if ent_v[e] == V_ADOT or ent_v[e] == V_BDOT:
-            rent[nrent] = e
             nrent += 1
     ngen = 0
     ngenr = 0
@@ -612,23 +632,56 @@ def make_plan(theta, active, ca):  # type: ignore[no-untyped-def]
             if ca.t_rate[i]:
                 genr[ngenr] = i
                 ngenr += 1
-    pf = np.empty(nw + nthc + nv)
+    pf = np.empty(nw + nthc + nspl + nsolo)
     pf[:nw] = W
     pf[nw:nw + nthc] = thc
-    pf[nw + nthc:] = vals[:nv]
-    pi = np.empty(_HDR + nlin + _ENT * ne + nrent + ngen + ngenr, dtype=np.int64)
+    pi = np.empty(_HDR + nlin + 4 * ngrp + 3 * ne + _SOLO * nsolo + 5 * nrent + ngen + ngenr, dtype=np.int64)
     pi[:_HDR] = 0
-    pi[_H_NLIN], pi[_H_NENT], pi[_H_NRENT], pi[_H_NGEN], pi[_H_NGENR] = nlin, ne, nrent, ngen, ngenr
+    pi[_H_NLIN], pi[_H_NGRP], pi[_H_NENT], pi[_H_NSOLO] = nlin, ngrp, ne, nsolo
+    pi[_H_NRENT], pi[_H_NGEN], pi[_H_NGENR] = nrent, ngen, ngenr
     pi[_H_THC], pi[_H_NTHC] = nw, nthc
     o = _HDR
     pi[o:o + nlin] = lin[:nlin]
     o += nlin
+    for j in range(ngrp):
+        for c in range(4):
+            pi[o + c] = grp[j, c]
+        o += 4
+        g, neg, base, first = grp[j, 0], grp[j, 1], grp[j, 2], grp[j, 3]
+        for s in range(ca.g_nk[g] - 1):
+            for el in range(neg):
+                for c in range(4):
+                    pf[base + 4 * (s * neg + el) + c] = ent_c[first + el, 4 * s + c]
     for e in range(ne):
-        pi[o], pi[o + 1], pi[o + 2] = ent_g[e], ent_s[e], ent_v[e]
-        pi[o + 3], pi[o + 4] = nw + nthc + ent_o[e], ent_t[e]
-        o += _ENT
-    pi[o:o + nrent] = rent[:nrent]
-    o += nrent
+        pi[o], pi[o + 1], pi[o + 2] = ent_s[e], ent_v[e], ent_t[e]
+        o += 3
+    for j in range(nsolo):
+        i = solo_t[j]
+        w = theta[ca.t_poff[i]]
+        pi[o], pi[o + 1], pi[o + 2] = solo_s[j], nw + nthc + nspl + j, i
+        # one monomial of at most two atoms x or |x|: its variables and functions inline
+        pi[o + 3], pi[o + 4], pi[o + 5], pi[o + 6] = -2, 0, -1, 0
+        m = ca.t_mono[i]
+        na = 0
+        plain = ca.t_mono[i + 1] == m + 1
+        for a in range(ca.m_var.shape[1]):
+            if ca.m_var[m, a] >= 0:
+                na += 1
+                plain = plain and ca.m_fn[m, a] <= 1
+        if plain and 1 <= na <= 2:
+            w *= ca.m_coef[m]
+            pi[o + 3], pi[o + 4] = ca.m_var[m, 0], ca.m_fn[m, 0]
+            if na == 2:
+                pi[o + 5], pi[o + 6] = ca.m_var[m, 1], ca.m_fn[m, 1]
+        pf[nw + nthc + nspl + j] = w
+        o += _SOLO
+    for j in range(ngrp):
+        g, neg, base, first = grp[j, 0], grp[j, 1], grp[j, 2], grp[j, 3]
+        for el in range(neg):
+            e = first + el
+            if ent_v[e] == V_ADOT or ent_v[e] == V_BDOT:
+                pi[o], pi[o + 1], pi[o + 2], pi[o + 3], pi[o + 4] = g, ent_s[e], ent_v[e], base + 4 * el, 4 * neg
+                o += 5
     pi[o:o + ngen] = gen[:ngen]
     o += ngen
     pi[o:o + ngenr] = genr[:ngenr]
@@ -703,31 +756,49 @@ def plan_eval(x, plan, active, ca, out, cs, sn):  # type: ignore[no-untyped-def]
         c4 += pf[o + 4] * xv
         c5 += pf[o + 5] * xv
     out[0], out[1], out[2], out[3], out[4], out[5] = c0, c1, c2, c3, c4, c5
-    r = _HDR + nlin
-    g_last = -2
-    s = 0
-    dx = 0.0
-    for _e in range(pi[_H_NENT]):
-        g = pi[r]
-        o = pi[r + 3]
-        if g >= 0:
-            if g != g_last:
-                s, dx = _locate(ca, g, x[ca.g_var[g]])
-                g_last = g
-            o += 4 * s
+    ngrp = pi[_H_NGRP]
+    rg = _HDR + nlin
+    re0 = rg + 4 * ngrp
+    for _j in range(ngrp):
+        g, neg, base, first = pi[rg], pi[rg + 1], pi[rg + 2], pi[rg + 3]
+        rg += 4
+        s, dx = _locate(ca, g, x[ca.g_var[g]])
+        o = base + 4 * neg * s
+        r = re0 + 3 * first
+        cur = pi[r]
+        acc = 0.0
+        for _e in range(neg):
             val = ((pf[o] * dx + pf[o + 1]) * dx + pf[o + 2]) * dx + pf[o + 3]
+            rv = pi[r + 1]
+            if rv >= 0:
+                val *= x[rv]
+            elif rv == -2:
+                val *= _monomials(x, ca, pi[r + 2])
+            if pi[r] != cur:
+                out[cur] += acc
+                cur = pi[r]
+                acc = 0.0
+            acc += val
+            o += 4
+            r += 3
+        out[cur] += acc
+    r = re0 + 3 * pi[_H_NENT]
+    for _e in range(pi[_H_NSOLO]):
+        v1 = pi[r + 3]
+        if v1 >= 0:
+            a = x[v1]
+            a = abs(a) if pi[r + 4] == 1 else a
+            v2 = pi[r + 5]
+            if v2 >= 0:
+                b = x[v2]
+                a *= abs(b) if pi[r + 6] == 1 else b
         else:
-            val = pf[o]
-        rv = pi[r + 2]
-        if rv >= 0:
-            val *= x[rv]
-        elif rv == -2:
-            val *= _monomials(x, ca, pi[r + 4])
-        out[pi[r + 1]] += val
-        r += _ENT
+            a = _monomials(x, ca, pi[r + 2])
+        out[pi[r]] += pf[pi[r + 1]] * a
+        r += _SOLO
     ngen = pi[_H_NGEN]
     if ngen > 0:
-        r += pi[_H_NRENT]
+        r += 5 * pi[_H_NRENT]
         thc = pf[pi[_H_THC]:pi[_H_THC] + pi[_H_NTHC]]
         g0, g1, g2, g3, g4, g5 = _general(x, thc, active, ca, pi[r:r + ngen], False)
         out[0] += g0
@@ -751,20 +822,13 @@ def plan_eval_rates(x, plan, active, ca, out, cs, sn):  # type: ignore[no-untype
     c3 = pf[oa + 3] * a + pf[ob + 3] * b
     c4 = pf[oa + 4] * a + pf[ob + 4] * b
     c5 = pf[oa + 5] * a + pf[ob + 5] * b
-    e0 = _HDR + pi[_H_NLIN]
-    r = e0 + _ENT * pi[_H_NENT]
-    for j in range(pi[_H_NRENT]):
-        re = e0 + _ENT * pi[r + j]
-        g = pi[re]
-        o = pi[re + 3]
-        if g >= 0:
-            s, dx = _locate(ca, g, x[ca.g_var[g]])
-            o += 4 * s
-            val = ((pf[o] * dx + pf[o + 1]) * dx + pf[o + 2]) * dx + pf[o + 3]
-        else:
-            val = pf[o]
-        val *= x[pi[re + 2]]
-        sl = pi[re + 1]
+    r = _HDR + pi[_H_NLIN] + 4 * pi[_H_NGRP] + 3 * pi[_H_NENT] + _SOLO * pi[_H_NSOLO]
+    for _j in range(pi[_H_NRENT]):
+        s, dx = _locate(ca, pi[r], x[ca.g_var[pi[r]]])
+        o = pi[r + 3] + pi[r + 4] * s
+        val = (((pf[o] * dx + pf[o + 1]) * dx + pf[o + 2]) * dx + pf[o + 3]) * x[pi[r + 2]]
+        sl = pi[r + 1]
+        r += 5
         if sl == 0:
             c0 += val
         elif sl == 1:
@@ -779,7 +843,7 @@ def plan_eval_rates(x, plan, active, ca, out, cs, sn):  # type: ignore[no-untype
             c5 += val
     ngenr = pi[_H_NGENR]
     if ngenr > 0:
-        r += pi[_H_NRENT] + pi[_H_NGEN]
+        r += pi[_H_NGEN]
         thc = pf[pi[_H_THC]:pi[_H_THC] + pi[_H_NTHC]]
         g0, g1, g2, g3, g4, g5 = _general(x, thc, active, ca, pi[r:r + ngenr], True)
         c0 += g0

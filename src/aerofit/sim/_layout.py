@@ -56,8 +56,8 @@ AC_QGAIN = 28  # quaternion norm-restoring gain [1/s]
 AC_ADOT = 29  # 1: alpha-dot / beta-dot by one fixed-point pass; 0: aero model does not use them
 AC_ENGINE = 30  # 1: thrust from the engine table with N1 inputs
 AC_NENG = 31
-AC_ENG0 = 32  # per engine: x, y, z, thrust angle [rad], spool momentum at 100 % N1
-AC_ENG_STRIDE = 5
+AC_ENG0 = 32  # per engine: x, y, z, thrust angle [rad], spool momentum at 100 % N1, cos and sin of the angle
+AC_ENG_STRIDE = 7
 AC_SIZE = AC_ENG0 + NE_MAX * AC_ENG_STRIDE
 
 # ---- auxiliary quantities the derivative hands to the sensor model ------------------------

@@ -149,9 +149,16 @@ def _axis(grid, x):  # type: ignore[no-untyped-def]
 @njit(**_INL)
 def thrust_lookup(n1, mach, h, g_n1, g_mach, g_alt, table):  # type: ignore[no-untyped-def]
     """Trilinear interpolation of the thrust table, inputs clamped (as :class:`ThrustTable`)."""
-    i, fi = _axis(g_n1, n1)
     j, fj = _axis(g_mach, mach)
     k, fk = _axis(g_alt, h)
+    return thrust_at(n1, j, fj, k, fk, g_n1, g_mach, g_alt, table)
+
+
+@njit(**_INL)
+def thrust_at(n1, j, fj, k, fk, g_n1, g_mach, g_alt, table):  # type: ignore[no-untyped-def]
+    """:func:`thrust_lookup` with the Mach and altitude cells (:func:`_axis`) given: the engines
+    of one evaluation share them."""
+    i, fi = _axis(g_n1, n1)
     i1 = min(i + 1, g_n1.shape[0] - 1)
     j1 = min(j + 1, g_mach.shape[0] - 1)
     k1 = min(k + 1, g_alt.shape[0] - 1)
@@ -208,10 +215,12 @@ def derivative(x, u, ud, plan, active, ca, ac, g_n1, g_mach, g_alt, table, xdot,
     S, b, cbar = ac[AC_S], ac[AC_B], ac[AC_CBAR]
     qS = qbar * S
     ruw = math.sqrt(uw2)
-    ca_, sa_ = ua / ruw, wa / ruw  # cos α, sin α
+    inv_ruw = 1.0 / ruw
+    ca_, sa_ = ua * inv_ruw, wa * inv_ruw  # cos α, sin α
 
     # ---- mass --------------------------------------------------------------------------
     m = u[I_MASS]
+    inv_m = 1.0 / m
     cgx, cgy, cgz = u[I_MASS + 1], u[I_MASS + 2], u[I_MASS + 3]
     ixx, iyy, izz, ixz = u[I_MASS + 4], u[I_MASS + 5], u[I_MASS + 6], u[I_MASS + 7]
 
@@ -221,14 +230,22 @@ def derivative(x, u, ud, plan, active, ca, ac, g_n1, g_mach, g_alt, table, xdot,
     heng = 0.0
     neng = int(ac[AC_NENG])
     use_table = ac[AC_ENGINE] > 0.5
+    jm, fm, kh, fh = 0, 0.0, 0, 0.0
+    if use_table and neng > 0:
+        jm, fm = _axis(g_mach, mach)
+        kh, fh = _axis(g_alt, h)
+    n1_last = math.nan
+    thr = 0.0
     for e in range(neng):
         o = AC_ENG0 + e * AC_ENG_STRIDE
         n1 = u[I_N1 + e]
         heng += ac[o + 4] * n1 * 0.01
         if use_table:
-            thr = thrust_lookup(n1, mach, h, g_n1, g_mach, g_alt, table)
-            fx = thr * math.cos(ac[o + 3])
-            fz = -thr * math.sin(ac[o + 3])
+            if n1 != n1_last:  # engines at the same N1 give the same thrust
+                thr = thrust_at(n1, jm, fm, kh, fh, g_n1, g_mach, g_alt, table)
+                n1_last = n1
+            fx = thr * ac[o + 5]
+            fz = -thr * ac[o + 6]
             rx, ry, rz = ac[o] - cgx, ac[o + 1] - cgy, ac[o + 2] - cgz
             fpx += fx
             fpz += fz
@@ -237,15 +254,16 @@ def derivative(x, u, ud, plan, active, ca, ac, g_n1, g_mach, g_alt, table, xdot,
             mpz += -ry * fx
 
     # ---- aerodynamics ------------------------------------------------------------------
-    two_v = 2.0 * V
+    b2v = b / (2.0 * V)  # the normalisations p b / 2V, q c̄ / 2V
+    c2v = cbar / (2.0 * V)
     var[V_ALPHA] = alpha
     var[V_BETA] = beta
     var[V_MACH] = mach
-    var[V_PHAT] = p * b / two_v
-    var[V_QHAT] = q * cbar / two_v
-    var[V_RHAT] = r * b / two_v
-    var[V_PSHAT] = (p * ca_ + r * sa_) * b / two_v
-    var[V_RSHAT] = (r * ca_ - p * sa_) * b / two_v
+    var[V_PHAT] = p * b2v
+    var[V_QHAT] = q * c2v
+    var[V_RHAT] = r * b2v
+    var[V_PSHAT] = (p * ca_ + r * sa_) * b2v
+    var[V_RSHAT] = (r * ca_ - p * sa_) * b2v
     var[V_ADOT] = 0.0
     var[V_BDOT] = 0.0
     for i in range(N_CTRL):
@@ -264,6 +282,8 @@ def derivative(x, u, ud, plan, active, ca, ac, g_n1, g_mach, g_alt, table, xdot,
     dwbz = -(p * wby - q * wbx) + c31 * wdn + c32 * wde + c33 * wdd + ud[I_GUST + 2]
 
     npass = 2 if ac[AC_ADOT] > 0.5 else 1
+    inv_uw2 = 1.0 / uw2
+    inv_vvr = 1.0 / (V * V * ruw)
     udot = 0.0
     vdot = 0.0
     wdot = 0.0
@@ -274,17 +294,17 @@ def derivative(x, u, ud, plan, active, ca, ac, g_n1, g_mach, g_alt, table, xdot,
             aero_eval(var, plan, active, ca, coef, ca_, sa_)
         else:
             aero_eval_rates(var, plan, active, ca, coef, ca_, sa_)
-        udot = (qS * coef[0] + fpx) / m + gx - (q * wb - r * vb)
-        vdot = (qS * coef[1] + fpy) / m + gy - (r * ub - p * wb)
-        wdot = (qS * coef[2] + fpz) / m + gz - (p * vb - q * ub)
+        udot = (qS * coef[0] + fpx) * inv_m + gx - (q * wb - r * vb)
+        vdot = (qS * coef[1] + fpy) * inv_m + gy - (r * ub - p * wb)
+        wdot = (qS * coef[2] + fpz) * inv_m + gz - (p * vb - q * ub)
         uad = udot - dwbx
         vad = vdot - dwby
         wad = wdot - dwbz
-        adot = (ua * wad - wa * uad) / uw2
-        bdot = (vad * uw2 - va * (ua * uad + wa * wad)) / (V * V * ruw)
+        adot = (ua * wad - wa * uad) * inv_uw2
+        bdot = (vad * uw2 - va * (ua * uad + wa * wad)) * inv_vvr
         if it + 1 < npass:
-            var[V_ADOT] = adot * cbar / two_v
-            var[V_BDOT] = bdot * b / two_v
+            var[V_ADOT] = adot * c2v
+            var[V_BDOT] = bdot * b2v
 
     fax, fay, faz = qS * coef[0], qS * coef[1], qS * coef[2]
     dx, dy, dz = ac[AC_REF] - cgx, ac[AC_REF + 1] - cgy, ac[AC_REF + 2] - cgz
@@ -299,10 +319,10 @@ def derivative(x, u, ud, plan, active, ca, ac, g_n1, g_mach, g_alt, table, xdot,
     rx_ = mx - (q * hz - r * hy)
     ry_ = my - (r * hx - p * hz)
     rz_ = mz - (p * hy - q * hx)
-    gam = ixx * izz - ixz * ixz
-    pdot = (izz * rx_ + ixz * rz_) / gam
+    inv_gam = 1.0 / (ixx * izz - ixz * ixz)
+    pdot = (izz * rx_ + ixz * rz_) * inv_gam
     qdot = ry_ / iyy
-    rdot = (ixz * rx_ + ixx * rz_) / gam
+    rdot = (ixz * rx_ + ixx * rz_) * inv_gam
 
     # ---- kinematics derivatives ----------------------------------------------------------
     xdot[0] = c11 * ub + c21 * vb + c31 * wb
@@ -339,9 +359,9 @@ def derivative(x, u, ud, plan, active, ca, ac, g_n1, g_mach, g_alt, table, xdot,
     aux[A_FT + 3] = mpx
     aux[A_FT + 4] = mpy
     aux[A_FT + 5] = mpz
-    aux[A_SF] = (fax + fpx) / m
-    aux[A_SF + 1] = (fay + fpy) / m
-    aux[A_SF + 2] = (faz + fpz) / m
+    aux[A_SF] = (fax + fpx) * inv_m
+    aux[A_SF + 1] = (fay + fpy) * inv_m
+    aux[A_SF + 2] = (faz + fpz) * inv_m
     aux[A_UA] = ua
     aux[A_UA + 1] = va
     aux[A_UA + 2] = wa

@@ -155,6 +155,7 @@ class SimModel:
             ac[o:o + 3] = e.position
             ac[o + 3] = e.thrust_angle
             ac[o + 4] = e.spool_momentum_100
+            ac[o + 5], ac[o + 6] = np.cos(e.thrust_angle), np.sin(e.thrust_angle)
         return ac
 
     def thrust_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
