@@ -162,7 +162,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
     from .aero.model import AeroModel
     from .store.database import Database
-    from .validate.compare import calibrated_winds, compare_models
+    from .validate.compare import calibrated_wind_histories, compare_models
 
     with Database.open(args.db) as db:
         models = {"updated": _stored(db, args.model)}
@@ -170,8 +170,10 @@ def cmd_validate(args: argparse.Namespace) -> int:
             models = {"baseline": AeroModel.from_toml(args.baseline), **models}
         ids = args.maneuver or (db.group(args.group) if args.group else
                                 [r.id for r in db.list_maneuvers() if r.meta.maneuver_type != "heading_turn"])
-        # each block's calibrated wind, so air-relative and inertial motion differ as in flight
-        res = compare_models(models, db.maneuvers(ids), db.aircraft(), winds=calibrated_winds(db, ids))
+        # the calibrated wind (block wind and estimated gusts), so air-relative and inertial
+        # motion differ as in flight
+        ms = db.maneuvers(ids)
+        res = compare_models(models, ms, db.aircraft(), winds=calibrated_wind_histories(db, ms))
     if not args.quiet:
         t = Table(title="validation: mean Theil F [%] over the maneuver's axis")
         t.add_column("maneuver")

@@ -197,6 +197,11 @@ DEMO_CALIBRATION: dict[str, Any] = {
                  "b_phi", "b_theta", "w_n", "w_e"],
     "time_skew": ["alpha_vane", "beta_vane", "phi", "theta"],
     "input_noise_draws": 30,
+    # the campaign is flown in light turbulence: without the wind deviation splines the gust
+    # sideslip biases k_beta (-0.04 for a true +0.03 on block B1, docs/STATUS.md)
+    "wind_variation": ["w_n", "w_e", "w_d"],
+    "wind_knot_spacing": 3.0,
+    "wind_variation_sigma": 0.5,
 }
 
 
@@ -677,7 +682,7 @@ class Pipeline:
         return self._stage("blend", fp, body)
 
     def validate(self) -> StageRecord:
-        from .validate.compare import calibrated_winds, compare_models
+        from .validate.compare import calibrated_wind_histories, compare_models
 
         upd = f"{self.spec.name}-updated"
         ids = self._ids_with(RECONSTRUCTED)
@@ -689,7 +694,7 @@ class Pipeline:
         def body(run_id: str) -> dict[str, Any]:
             models = {"baseline": AeroModel.from_toml(self.spec.baseline), "updated": self._stored_model(upd)}
             ms = [self._load(i, RECONSTRUCTED) for i in pid]
-            winds = calibrated_winds(self.db, pid)
+            winds = calibrated_wind_histories(self.db, ms)
             holdout = [i for i in pid if metas[i].get("maneuver_type") in self.spec.holdout_types]
             res = compare_models(models, ms, self.aircraft, holdout=holdout, winds=winds,
                                  thrust="engine" if self.spec.thrust == "engine" else "recorded")

@@ -27,15 +27,16 @@ def _scaled(model: AeroModel, factors: dict[str, float], name: str) -> AeroModel
     return AeroModel(terms, model.force_axes, model.moment_axes, name, model.metadata)
 
 
-def _flight(mtype: str, control: str, amp: float) -> Maneuver:
-    """A maneuver 'flown' with the truth model: the record a perfect instrument would give."""
+def _flight(mtype: str, control: str, amp: float, wind: np.ndarray | None = None) -> Maneuver:
+    """A maneuver 'flown' with the truth model: the record a perfect instrument would give
+    (in the NED wind *wind*, (n, 3), when given)."""
     ac, truth = s3b.aircraft(), s3b.truth_model()
     t = np.arange(0.0, 14.0, DT)
     u = np.where((t >= 1.0) & (t < 2.0), amp, 0.0) - np.where((t >= 2.0) & (t < 3.0), amp, 0.0)
     meta = ManeuverMeta(maneuver_id=f"syn-{mtype}", aircraft=ac.name, configuration="CCGU", maneuver_type=mtype,
                         mach_nominal=0.45, block="B0")
     ins = build_inputs(ac, t=t, channels={control: u, "fuel_mass": 3000.0}, meta=meta.to_dict(),
-                       initial=TrimCondition(150.0, 4500.0))
+                       initial=TrimCondition(150.0, 4500.0), wind_ned=np.zeros(3) if wind is None else wind)
     sm = SimModel(ac, aero=truth)
     # flown as validation flies it: lateral maneuvers from a six-degree-of-freedom trim (aileron and
     # rudder against the truth model's roll-off bias), longitudinal ones wings level
@@ -102,3 +103,18 @@ def test_a_failed_trim_is_reported_not_raised(flights: list[Maneuver]) -> None:
     assert not fm.ok and "Trim" in fm.message
     assert np.isnan(res.maneuvers[0].axis_F("broken"))
     assert res.summary()["longitudinal"]["broken"]["failed"] == 1.0
+
+
+def test_a_wind_history_is_flown_sample_by_sample() -> None:
+    """A rudder doublet flown by the truth model through slow gusts (known wind history): given
+    that history, validation reproduces the flight (F 99.85 %); given only its starting value it
+    cannot (97.2 %)."""
+    t = np.arange(0.0, 14.0, DT)
+    W = np.column_stack([3.0 + 1.5 * np.sin(0.4 * t), -2.0 + 2.0 * np.sin(0.3 * t + 1.0), 0.5 * np.sin(0.5 * t)])
+    m = _flight("rudder_doublet", "dr", np.deg2rad(4.0), wind=W)
+    truth = {"truth": s3b.truth_model()}
+    exact = compare_models(truth, [m], s3b.aircraft(), winds={m.id: W}).maneuvers[0]
+    steady = compare_models(truth, [m], s3b.aircraft(), winds={m.id: W[0]}).maneuvers[0]
+    assert exact.flown["truth"].ok and steady.flown["truth"].ok
+    assert exact.axis_F("truth") > 99.5, exact.scores["truth"]  # 99.85 (trim from 5 averaged samples)
+    assert steady.axis_F("truth") < exact.axis_F("truth") - 1.0, (steady.axis_F("truth"), exact.axis_F("truth"))

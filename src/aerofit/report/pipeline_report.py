@@ -126,7 +126,7 @@ def _oe_section(summary: Mapping[str, Any], warnings: list[str]) -> dict[str, An
 def _validation_sections(db: Any, summary: Mapping[str, Any], models: Mapping[str, Any], aircraft: Any,
                          results: Sequence[Mapping[str, Any]], n_plots: int, warnings: list[str]
                          ) -> tuple[dict[str, Any], dict[str, Any]]:
-    from ..validate.compare import AXES, calibrated_winds, fly_maneuver
+    from ..validate.compare import AXES, calibrated_wind_histories, fly_maneuver
     from .figures import to_data_uri, validation_history
 
     rows = []
@@ -153,7 +153,7 @@ def _validation_sections(db: Any, summary: Mapping[str, Any], models: Mapping[st
         m = db.maneuver(v["maneuver"])
         meta = m.meta.to_dict()
         chans = AXES[v["axis"]][:4]
-        wind = calibrated_winds(db, [v["maneuver"]]).get(v["maneuver"], (0.0, 0.0, 0.0))
+        wind = calibrated_wind_histories(db, [m]).get(v["maneuver"], np.zeros(3))
         flown = {lab: fly_maneuver(mod, aircraft, m.data, meta, label=lab, wind_ned=wind) for lab, mod in models.items()}
         if not all(f.outputs for f in flown.values()):
             continue

@@ -60,7 +60,7 @@ class FlownManeuver:
 def fly_maneuver(model: AeroModel, aircraft: Aircraft, th: Any, meta: Mapping[str, Any], *, label: str = "",
                  channels: Sequence[str] = LONGITUDINAL_CHANNELS + LATERAL_CHANNELS,
                  thrust: Literal["recorded", "engine", "none"] = "recorded",
-                 wind_ned: Sequence[float] = (0.0, 0.0, 0.0), n_avg: int = 5, substeps: int = 1,
+                 wind_ned: Sequence[float] | np.ndarray = (0.0, 0.0, 0.0), n_avg: int = 5, substeps: int = 1,
                  sim_model: Any = None) -> FlownManeuver:
     """Trim *model* at the recorded initial condition of *th* and fly the recorded surfaces.
 
@@ -70,8 +70,9 @@ def fly_maneuver(model: AeroModel, aircraft: Aircraft, th: Any, meta: Mapping[st
         or N1, mass properties or ``fuel_mass``).
     meta : maneuver metadata (configuration, flap, gear, interconnect).
     thrust : ``"recorded"`` (thrust channels) or ``"engine"`` (N1 and the engine table).
-    wind_ned : the block's wind estimate [m/s] (from the calibration), so that the simulated
-        inertial motion and the air-relative angles differ as in flight.
+    wind_ned : the wind estimate [m/s] from the calibration, (3,) or per sample (n, 3) (the
+        block's wind plus the maneuver's estimated gusts, :func:`calibrated_wind_histories`),
+        so that the simulated inertial and air-relative motion differ as in flight.
     sim_model : a :class:`aerofit.sim.SimModel` of *model* to reuse (its compiled aero tables are
         built once per model, not once per maneuver).
     """
@@ -197,6 +198,28 @@ class ValidationResult:
                 "maneuvers": [v.to_dict() for v in self.maneuvers]}
 
 
+def calibrated_wind_histories(db: Any, maneuvers: Sequence[Any]) -> dict[str, np.ndarray]:
+    """Maneuver id → NED wind [m/s] at each of its samples, (n, 3): the block wind of its
+    successful calibration plus that calibration's estimate of the maneuver's own slow gusts
+    (option ``wind_variation``; without it, the block wind on every sample).  The gusts come from
+    the air data and the inertial data alone, not from any aerodynamic model, so every model
+    validated is flown in the same air."""
+    from ..preprocess.compatibility import Calibration
+
+    out: dict[str, np.ndarray] = {}
+    cache: dict[str, Calibration] = {}
+    for m in maneuvers:
+        rec = db.calibration_for(m.id)
+        if rec is None or not rec.payload.get("success"):
+            continue
+        key = str(rec.id)
+        cal = cache.get(key)
+        if cal is None:
+            cal = cache[key] = Calibration.from_dict(rec.payload)
+        out[str(m.id)] = cal.wind_history(np.asarray(m.data.t, float), str(m.id))
+    return out
+
+
 def calibrated_winds(db: Any, maneuver_ids: Sequence[str]) -> dict[str, tuple[float, ...]]:
     """Maneuver id → the NED wind [m/s] of its (block's) successful calibration in *db*."""
     winds = {}
@@ -209,7 +232,7 @@ def calibrated_winds(db: Any, maneuver_ids: Sequence[str]) -> dict[str, tuple[fl
 
 
 def compare_models(models: Mapping[str, AeroModel], maneuvers: Sequence[Any], aircraft: Aircraft, *,
-                   holdout: Sequence[str] = (), winds: Mapping[str, Sequence[float]] | None = None,
+                   holdout: Sequence[str] = (), winds: Mapping[str, Sequence[float] | np.ndarray] | None = None,
                    thrust: Literal["recorded", "engine", "none"] = "recorded") -> ValidationResult:
     """Fly every maneuver with every model and score them against flight.
 
@@ -218,7 +241,7 @@ def compare_models(models: Mapping[str, AeroModel], maneuvers: Sequence[Any], ai
     models : label → AeroModel (e.g. ``{"baseline": ..., "updated": ...}``)
     maneuvers : Maneuver objects (``.meta``, ``.data``) carrying the corrected standard channels
     holdout : ids of maneuvers not used in estimation (flagged in the result and its summary)
-    winds : maneuver id → wind NED [m/s] from the calibration (default calm)
+    winds : maneuver id → wind NED [m/s] from the calibration, (3,) or (n, 3) (default calm)
     """
     from ..sim import SimModel
 
@@ -236,7 +259,7 @@ def compare_models(models: Mapping[str, AeroModel], maneuvers: Sequence[Any], ai
                 raise missing_channel(c, list(th), where=f"maneuver {mid!r}", needed_by="validation")
         flight = {c: np.asarray(th[c], float) for c in LONGITUDINAL_CHANNELS + LATERAL_CHANNELS if c in th}
         controls = {c: np.asarray(th[c], float) for c in ("de", "da", "dr", "dsp") if c in th}
-        wind = tuple((winds or {}).get(mid, (0.0, 0.0, 0.0)))
+        wind = np.asarray((winds or {}).get(mid, (0.0, 0.0, 0.0)), dtype=float)
         flown: dict[str, FlownManeuver] = {}
         scores: dict[str, list[ChannelScore]] = {}
         checks: dict[str, list[CheckResult]] = {}
@@ -261,4 +284,5 @@ def compare_models(models: Mapping[str, AeroModel], maneuvers: Sequence[Any], ai
 
 
 __all__ = ["AXES", "LATERAL_CHANNELS", "LONGITUDINAL_CHANNELS", "ChannelScore", "FlownManeuver", "ManeuverValidation",
-           "ValidationResult", "axis_of", "calibrated_winds", "compare_models", "fly_maneuver", "score"]
+           "ValidationResult", "axis_of", "calibrated_wind_histories", "calibrated_winds", "compare_models",
+           "fly_maneuver", "score"]
