@@ -58,6 +58,25 @@ def test_history_tolerances_use_the_larger_of_abs_and_percent():
     assert not short_period(f, s).passed
 
 
+def test_dropout_samples_are_left_out_of_history_checks_not_failed():
+    """A flight record with unrepaired dropouts (NaN) compared with a simulation equal to it:
+    the check passes on the finite samples and counts the ones left out; a simulation that is
+    not finite where flight is fails; a record mostly lost fails with a note."""
+    t = np.linspace(0, 10, 501)
+    f = {"theta": 0.02 * np.sin(t), "q": 0.02 * np.cos(t), "az": -9.80665 + 0 * t}
+    s = {k: v.copy() for k, v in f.items()}
+    for k in ("q", "az"):
+        f[k][200:204] = np.nan
+    res = short_period(f, s)
+    assert res.passed, res.criteria
+    assert [c["samples_left_out"] for c in res.criteria] == [0, 4, 4]
+    s["az"][100] = np.nan
+    assert not short_period(f, s).passed
+    f["az"][:300] = np.nan
+    bad = short_period(f, {k: v.copy() for k, v in f.items()})
+    assert not bad.passed and "finite" in bad.criteria[2]["note"]
+
+
 def test_qualify_selects_tests_by_maneuver_type():
     t = np.linspace(0, 10, 501)
     z = {k: np.zeros_like(t) for k in ("theta", "q", "az", "p", "r")}

@@ -45,11 +45,22 @@ class CheckResult:
 
 def _history_criterion(channel: str, flight: np.ndarray, sim: np.ndarray, abs_tol: float, pct: float | None,
                        unit_scale: float, unit: str) -> dict[str, Any]:
-    err = float(np.max(np.abs(sim - flight)))
-    peak = float(np.max(np.abs(flight)))
+    # flight samples lost to dropouts carry no evidence either way: they are left out (and
+    # counted); a simulated sample that is not finite where flight is counts as a failure
+    flight = np.asarray(flight, dtype=float)
+    sim = np.asarray(sim, dtype=float)
+    ok = np.isfinite(flight)
+    left_out = int(flight.size - ok.sum())
+    if ok.sum() < max(3, 0.5 * flight.size):
+        return {"channel": channel, "max_error": float("nan"), "tolerance": float("nan"), "unit": unit,
+                "flight_peak": float("nan"), "passed": False, "samples_left_out": left_out,
+                "note": "fewer than half of the flight samples are finite"}
+    d = np.abs(sim[ok] - flight[ok])
+    err = float(np.max(d)) if np.all(np.isfinite(d)) else float("inf")
+    peak = float(np.max(np.abs(flight[ok])))
     tol = max(abs_tol, pct * peak) if pct is not None else abs_tol
     return {"channel": channel, "max_error": err / unit_scale, "tolerance": tol / unit_scale, "unit": unit,
-            "flight_peak": peak / unit_scale, "passed": bool(err <= tol)}
+            "flight_peak": peak / unit_scale, "passed": bool(err <= tol), "samples_left_out": left_out}
 
 
 def short_period(flight: Mapping[str, np.ndarray], sim: Mapping[str, np.ndarray]) -> CheckResult:
