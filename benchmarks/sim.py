@@ -5,9 +5,11 @@ Work: 200 trajectories of 20 s at 50 Hz (1000 RK4 steps each) of the S-3B-class 
 driven by an elevator doublet and an aileron 3-2-1-1 about trim, each trajectory with its own
 perturbed parameter vector (what one output-error Jacobian needs).
 
-* aerofit: one :func:`aerofit.sim.simulate` call (compiled, numba ``prange`` over trajectories),
-  median wall time of ``--repeats`` calls after a warm-up call (compilation excluded; the numba
-  cache is used when present).
+* aerofit: one :func:`aerofit.sim.simulate` call, serial (``parallel=False``, one thread) and
+  parallel (numba ``prange`` over trajectories on all of numba's threads), median wall time of
+  ``--repeats`` calls of each, alternating, after a warm-up call (compilation excluded; the
+  numba cache is used when present).  The machine may be shared: CPU time per step is printed
+  too (for the serial run it is the speed of one core regardless of the load).
 * baseline: ``scipy.integrate.solve_ivp`` (RK45, rtol 1e-6, atol 1e-9, the usual choice in
   interpreted system-identification codes) on the *same* right-hand side
   (:func:`aerofit.sim.rhs`: the same compiled derivative, called from Python), evaluated at the
@@ -68,20 +70,25 @@ def main() -> None:
     steps = ins.n - 1
 
     t0 = time.perf_counter()
-    simulate(model, ins, tr.x0, theta=thetas[:2])
+    simulate(model, ins, tr.x0, theta=thetas[:2], parallel=False)
+    simulate(model, ins, tr.x0, theta=thetas[:4], parallel=True)
     warm = time.perf_counter() - t0
-    walls, cpus = [], []
+    walls: dict[bool, list[float]] = {False: [], True: []}
+    cpus: dict[bool, list[float]] = {False: [], True: []}
     for _ in range(args.repeats):
-        t0, c0 = time.perf_counter(), time.process_time()
-        res = simulate(model, ins, tr.x0, theta=thetas)
-        walls.append(time.perf_counter() - t0)
-        cpus.append(time.process_time() - c0)
-    wall = float(np.median(walls))
-    rate = B * steps / wall
+        for par in (False, True):
+            t0, c0 = time.perf_counter(), time.process_time()
+            res = simulate(model, ins, tr.x0, theta=thetas, parallel=par)
+            walls[par].append(time.perf_counter() - t0)
+            cpus[par].append(time.process_time() - c0)
+    wall = {par: float(np.median(w)) for par, w in walls.items()}
+    cpu = {par: float(np.median(c)) for par, c in cpus.items()}
+    rate = {par: B * steps / w for par, w in wall.items()}
 
     base_walls, nfevs, devs = [], [], []
     for b in range(args.baseline):
         f = rhs(model, ins, theta=thetas[b])
+        f(ins.t[0], np.array(tr.x0))  # compiled (or loaded from the cache) outside the timing
         t0 = time.perf_counter()
         sol = solve_ivp(f, (ins.t[0], ins.t[-1]), np.array(tr.x0), method="RK45", rtol=1e-6, atol=1e-9, t_eval=ins.t)
         base_walls.append(time.perf_counter() - t0)
@@ -90,20 +97,21 @@ def main() -> None:
     per_traj = float(np.median(base_walls))
     base_rate = steps / per_traj
 
+    nthreads = __import__("numba").get_num_threads()
     print(f"aerofit.sim batched RK4 vs solve_ivp, S-3B-class truth model, {B} trajectories x {T_END:g} s at "
-          f"{1 / DT:g} Hz ({steps} steps each); {os.cpu_count()} CPUs, numba threads = "
-          f"{__import__('numba').config.NUMBA_NUM_THREADS}")
-    print(f"  aerofit simulate: median {wall:.3f} s of {args.repeats} (all: {', '.join(f'{w:.3f}' for w in walls)}); "
-          f"warm-up call {warm:.2f} s; diverged {int(res.diverged.sum())}")
-    cpu = float(np.median(cpus))
-    print(f"  aerofit throughput: {rate:,.0f} trajectory-steps/s ({wall / (B * steps) * 1e6:.2f} us per step wall)")
-    print(f"  aerofit CPU time: {cpu / (B * steps) * 1e6:.2f} us per step (all threads; on a machine shared with other "
-          f"jobs wall time exceeds CPU time / threads); {os.cpu_count()} idle cores would give "
-          f"{os.cpu_count() * B * steps / cpu:,.0f} trajectory-steps/s")
+          f"{1 / DT:g} Hz ({steps} steps each); {os.cpu_count()} CPUs, numba threads = {nthreads}; "
+          f"load average {os.getloadavg()[0]:.1f} at the start")
+    print(f"  warm-up calls {warm:.2f} s; diverged {int(res.diverged.sum())}")
+    for par, label in ((False, "serial (1 thread)"), (True, f"parallel ({nthreads} threads)")):
+        print(f"  aerofit {label}: median {wall[par]:.3f} s of {args.repeats} "
+              f"(all: {', '.join(f'{w:.3f}' for w in walls[par])}); {rate[par]:,.0f} trajectory-steps/s; "
+              f"CPU {cpu[par] / (B * steps) * 1e6:.2f} us per step (all threads)")
+    print(f"  parallel / serial: {wall[False] / wall[True]:.2f}x; one idle core per thread would give "
+          f"{nthreads * B * steps / cpu[False]:,.0f} trajectory-steps/s")
     print(f"  solve_ivp RK45 (rtol 1e-6): {args.baseline} trajectories run, median {per_traj:.3f} s each, "
           f"{int(np.median(nfevs))} rhs calls each; extrapolated to {B}: {per_traj * B:.1f} s")
     print(f"  solve_ivp throughput: {base_rate:,.0f} trajectory-steps/s")
-    print(f"  ratio aerofit / solve_ivp: {rate / base_rate:,.0f}x")
+    print(f"  ratio aerofit / solve_ivp: serial {rate[False] / base_rate:,.0f}x, parallel {rate[True] / base_rate:,.0f}x")
     print(f"  max |body-rate difference| RK4 (50 Hz) vs RK45 (rtol 1e-6): {max(devs):.2e} rad/s")
 
 

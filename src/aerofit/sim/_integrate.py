@@ -91,7 +91,7 @@ def run_one(x0, U, n, dt, nsub, theta, active, ca, ac, g_n1, g_mach, g_alt, tabl
     # (see _nrt.py).  A borrowed view does not keep its data alive, so ``work`` is used again
     # after the loop (single exit, no early return): numba frees a local array after its last
     # use, and freed scratch would be handed to the next allocation inside the aero model.
-    work = np.empty(6 * N_STATE + 2 * N_IN + N_AUX + N_VAR + 6)
+    work = np.empty(6 * N_STATE + 4 * N_IN + N_AUX + N_VAR + 6)
     work[:N_STATE] = x0
     o = 0
     x = borrow(work[o:o + N_STATE])
@@ -103,6 +103,10 @@ def run_one(x0, U, n, dt, nsub, theta, active, ca, ac, g_n1, g_mach, g_alt, tabl
     u = borrow(work[o:o + N_IN])
     o += N_IN
     ud = borrow(work[o:o + N_IN])
+    o += N_IN
+    ua = borrow(work[o:o + N_IN])
+    o += N_IN
+    du = borrow(work[o:o + N_IN])
     o += N_IN
     aux = borrow(work[o:o + N_AUX])
     o += N_AUX
@@ -121,7 +125,16 @@ def run_one(x0, U, n, dt, nsub, theta, active, ca, ac, g_n1, g_mach, g_alt, tabl
     fs = 1.0 / nsub
     status = ST_OK
     fail = -1
+    nin = U.shape[1]
     for k in range(n):
+        # this data interval's inputs (as interp_inputs): u = ua + f du, rates du / dt
+        k0 = k if k < n - 1 else n - 2
+        for j in range(nin):
+            a = U[k0, j]
+            d = U[k0 + 1, j] - a
+            ua[j] = a
+            du[j] = d
+            ud[j] = d / dt
         for s in range(nsub):
             for st in range(4):
                 if st == 0:
@@ -140,7 +153,11 @@ def run_one(x0, U, n, dt, nsub, theta, active, ca, ac, g_n1, g_mach, g_alt, tabl
                     f = (s + 1.0) * fs
                     for i in range(N_STATE):
                         xt[i] = x[i] + h * K[2, i]
-                interp_inputs(U, k, f, n, dt, u, ud)
+                if k >= n - 1:
+                    f = 1.0
+                if st != 2:  # stage 2 has stage 1's time
+                    for j in range(nin):
+                        u[j] = ua[j] + f * du[j]
                 derivative(xt, u, ud, plan, active, ca, ac, g_n1, g_mach, g_alt, table, K[st], aux, var, coef)
                 if st == 0 and s == 0:
                     status = check_state(x, aux, ac)
@@ -180,9 +197,35 @@ def run_batch(X0, U, nsamp, dt, which, nsub, theta, active, ca, ac, g_n1, g_mach
 
 
 @njit(**_JIT)
+def run_batch_serial(X0, U, nsamp, dt, which, nsub, theta, active, ca, ac, g_n1, g_mach, g_alt, table,  # type: ignore[no-untyped-def]
+                     states, outputs, status, fail_k):
+    """:func:`run_batch` on the calling thread (small batches; callers that parallelise themselves)."""
+    for b in range(X0.shape[0]):
+        m = which[b]
+        st, kf = run_one(X0[b], U[m], nsamp[m], dt[m], nsub, theta[b], active[b], ca, ac,
+                         g_n1, g_mach, g_alt, table, states[b], outputs[b])
+        status[b] = st
+        fail_k[b] = kf
+
+
+@njit(**_JIT)
+def prepare(theta, active, ca):  # type: ignore[no-untyped-def]
+    """The aero model's plan for (theta, active) (:func:`aerofit.sim._aero.prepare_theta`), for
+    callers that evaluate the derivative many times with one parameter vector."""
+    return prepare_theta(theta, active, ca)
+
+
+@njit(**_JIT)
 def derivative_at(x, U, k, f, n, dt, theta, active, ca, ac, g_n1, g_mach, g_alt, table):  # type: ignore[no-untyped-def]
     """(xdot, aux, outputs) at fraction *f* of data interval *k*: the same right-hand side the
     integrator uses, for independent integrators, trim and tests."""
+    return derivative_plan_at(x, U, k, f, n, dt, prepare_theta(theta, active, ca), active, ca, ac,
+                              g_n1, g_mach, g_alt, table)
+
+
+@njit(**_JIT)
+def derivative_plan_at(x, U, k, f, n, dt, plan, active, ca, ac, g_n1, g_mach, g_alt, table):  # type: ignore[no-untyped-def]
+    """:func:`derivative_at` with the plan made once by :func:`prepare`."""
     u = np.empty(N_IN)
     ud = np.empty(N_IN)
     xdot = np.empty(N_STATE)
@@ -191,7 +234,6 @@ def derivative_at(x, U, k, f, n, dt, theta, active, ca, ac, g_n1, g_mach, g_alt,
     coef = np.empty(6)
     out = np.empty(N_OUT)
     interp_inputs(U, k, f, n, dt, u, ud)
-    plan = prepare_theta(theta, active, ca)
     derivative(x, u, ud, plan, active, ca, ac, g_n1, g_mach, g_alt, table, xdot, aux, var, coef)
     sensor_outputs(x, xdot, aux, u, ac, out)
     return xdot, aux, out

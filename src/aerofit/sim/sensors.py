@@ -57,6 +57,7 @@ _O_U, _O_XN, _O_YE, _O_GAMMA = O["u"], O["x_north"], O["y_east"], O["gamma"]
 _O_CX, _O_FT, _O_MASS = O["CX"], O["Fx_T"], O["mass"]
 _K = (GAMMA - 1.0) / 2.0
 _E = GAMMA / (GAMMA - 1.0)
+_E35 = abs(_E - 3.5) < 1e-12
 
 
 @njit(cache=True, error_model="numpy", nogil=True, inline="always")
@@ -112,7 +113,8 @@ def sensor_outputs(x, xdot, aux, u, ac, out):  # type: ignore[no-untyped-def]
     us, vs, ws = ua + q * rz - r * ry, va + r * rx - p * rz, wa + p * ry - q * rx
     ms = math.sqrt(us * us + vs * vs + ws * ws) / a_s
     fac = 1.0 + _K * ms * ms
-    out[_O_PT] = ps * fac**_E
+    # fac**3.5 (γ = 1.4) as fac³ √fac: the same to rounding, without pow
+    out[_O_PT] = ps * (fac * fac * fac * math.sqrt(fac) if _E35 else fac**_E)
     out[_O_TT] = ts * fac
     rx, ry, rz = _rel(ac, AC_AVANE, cgx, cgy, cgz)
     out[_O_AV] = math.atan2(wa + p * ry - q * rx, ua + q * rz - r * ry)

@@ -17,16 +17,21 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
+import numba
 import numpy as np
 
 from ..errors import SimulationError, missing_channel
 from ..store.records import Channel, TimeHistory
-from ._integrate import derivative_at, run_batch
+from ._integrate import derivative_at, derivative_plan_at, prepare, run_batch, run_batch_serial
 from ._layout import N_IN, N_OUT, N_STATE, OUTPUT_NAMES, OUTPUT_UNITS, REASONS, STATE_NAMES
 from .inputs import SimInputs
 from .model import SimModel
 
 log = logging.getLogger(__name__)
+
+#: Trajectory-steps from which :func:`simulate` runs a batch on several threads by default
+#: (below, starting the threads costs more than it saves).
+PARALLEL_MIN_STEPS = 20_000
 
 Mode = Literal["absolute", "increments"]
 
@@ -152,6 +157,7 @@ def simulate(
     substeps: int = 1,
     mode: Mode = "absolute",
     names: Sequence[str] | None = None,
+    parallel: bool | None = None,
 ) -> SimResult:
     """Simulate B trajectories in one compiled, parallel call.
 
@@ -169,6 +175,10 @@ def simulate(
     mode : "absolute" -- recorded inputs as given; "increments" -- recorded deflections applied
         about each trajectory's trim (:meth:`SimInputs.about_trim`)
     names : a label per trajectory
+    parallel : integrate the trajectories on numba's threads (``numba.set_num_threads``); default
+        when there are at least two threads and the batch has enough work to share
+        (:data:`PARALLEL_MIN_STEPS` trajectory-steps, at least two trajectories per thread).
+        The results do not depend on it.
     """
     ins = _as_list(inputs)
     x0, trims = _initial_states(initial, None)
@@ -239,8 +249,22 @@ def simulate(
     outputs = np.empty((B, n_max, N_OUT))
     status = np.zeros(B, dtype=np.int64)
     fail_k = np.zeros(B, dtype=np.int64)
-    run_batch(np.ascontiguousarray(x0), U, nsamp, dt, idx, int(substeps), np.ascontiguousarray(th),
-              np.ascontiguousarray(act), model.ca, ac, tn1, tm, ta, tt, states, outputs, status, fail_k)
+    args = (np.ascontiguousarray(x0), U, nsamp, dt, idx, int(substeps), np.ascontiguousarray(th),
+            np.ascontiguousarray(act), model.ca, ac, tn1, tm, ta, tt, states, outputs, status, fail_k)
+    threads = numba.get_num_threads()
+    if parallel is None:
+        work = int(np.sum(nsamp[idx])) * int(substeps)
+        parallel = threads > 1 and B >= 2 * threads and work >= PARALLEL_MIN_STEPS
+    if parallel:
+        # small chunks: trajectories are handed out as threads free up, so a core slowed by other
+        # processes (or a trajectory that stops early) does not leave the others idle at the end
+        old = numba.set_parallel_chunksize(max(1, min(8, B // (8 * threads))))
+        try:
+            run_batch(*args)
+        finally:
+            numba.set_parallel_chunksize(old)
+    else:
+        run_batch_serial(*args)
     t = np.full((B, n_max), np.nan)
     for b in range(B):
         s = ins[idx[b]]
@@ -278,12 +302,14 @@ def rhs(model: SimModel, inputs: SimInputs, theta: np.ndarray | None = None, act
     U = np.ascontiguousarray(inputs.U)
     n, dt, t0 = inputs.n, inputs.dt, float(inputs.t[0])
     ca = model.ca
+    plan = prepare(np.ascontiguousarray(th), np.ascontiguousarray(act), ca)
 
     def f(t: float, x: np.ndarray) -> np.ndarray:
         s = (t - t0) / dt
         k = int(np.floor(s)) if segment is None else segment
         k = min(max(k, 0), n - 2)
-        xdot, _, _ = derivative_at(np.ascontiguousarray(x, dtype=float), U, k, s - k, n, dt, th, act, ca, ac, tn1, tm, ta, tt)
+        xdot, _, _ = derivative_plan_at(np.ascontiguousarray(x, dtype=float), U, k, s - k, n, dt, plan, act, ca, ac,
+                                        tn1, tm, ta, tt)
         return xdot
     return f
 
