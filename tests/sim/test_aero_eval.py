@@ -16,6 +16,7 @@ from aerofit.aero.compiled import eval_body_coefficients
 from aerofit.campaign import s3b
 from aerofit.sim._aero import (
     TermAero,
+    _locate,
     contract_theta,
     eval_plan,
     eval_plan_rates,
@@ -96,3 +97,36 @@ def test_term_evaluator_matches_aero_kernel():
             assert np.max(np.abs(pln - ref) / scale) < 1e-11
             assert np.max(np.abs(pup - ref) / scale) < 1e-11
             assert np.max(np.abs(ref)) > 0.1
+
+
+@njit(cache=True)
+def _locate_all(ta, g, X):  # type: ignore[no-untyped-def]
+    s = np.empty(X.shape[0], dtype=np.int64)
+    d = np.empty(X.shape[0])
+    for i in range(X.shape[0]):
+        s[i], d[i] = _locate(ta, g, X[i])
+    return s, d
+
+
+def test_interval_table_equals_the_search():
+    """The plan locates a spline interval by a uniform table and a correction step; it must pick
+    the interval ``aerofit.aero.compiled._basis`` searches for, #{knots[1 .. K-2] < x} with x
+    clamped to the knots, also exactly at, and one ulp either side of, every knot."""
+    rng = np.random.default_rng(3)
+    n_groups = 0
+    for model in (s3b.truth_model(), s3b.baseline_model()):
+        ta = term_aero(model.compile())
+        for g in range(ta.g_nk.shape[0]):
+            K = int(ta.g_nk[g])
+            kn = ta.g_knots[g, :K]
+            X = np.concatenate([kn, np.nextafter(kn, -np.inf), np.nextafter(kn, np.inf),
+                                rng.uniform(kn[0] - 0.3 * (kn[-1] - kn[0]), kn[-1] + 0.3 * (kn[-1] - kn[0]), 500)])
+            s, d = _locate_all(ta, g, X)
+            xc = np.clip(X, kn[0], kn[-1])
+            ref = np.array([int(np.sum(kn[1:K - 1] < v)) for v in xc])
+            np.testing.assert_array_equal(s, ref)
+            np.testing.assert_array_equal(d, xc - kn[ref])
+            n_groups += 1
+        s, _ = _locate_all(ta, 0, np.array([np.nan]))
+        assert 0 <= s[0] <= ta.g_nk[0] - 2  # NaN stays in range (the state check reports it)
+    assert n_groups >= 3

@@ -85,3 +85,16 @@ def test_kernel_matches_derivative(truth_model, inputs):
     assert st == 0
     _, out = evaluate(truth_model, ins, tr.x0)
     np.testing.assert_allclose(O[0], [out[n] for n in OUTPUT_NAMES], rtol=1e-12, atol=1e-12)
+
+
+def test_serial_and_parallel_batches_agree(truth_model, inputs):
+    """The batch on numba's threads and on the calling thread: the same numbers, bit for bit
+    (each trajectory is integrated by the same compiled run_one either way)."""
+    tr = trim_general(truth_model, inputs)
+    rng = np.random.default_rng(5)
+    th = np.asarray(truth_model.theta0)[None, :] * (1 + 0.01 * rng.standard_normal((6, truth_model.n_params)))
+    a = simulate(truth_model, inputs, tr, theta=th, mode="increments", parallel=False)
+    b = simulate(truth_model, inputs, tr, theta=th, mode="increments", parallel=True)
+    np.testing.assert_array_equal(a.outputs, b.outputs)
+    np.testing.assert_array_equal(a.states, b.states)
+    assert not np.array_equal(a.outputs[0], a.outputs[1])  # the parameter sets differ
