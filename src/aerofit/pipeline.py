@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from ._cliutil import _clean
 from .aero.model import AeroModel
@@ -611,16 +612,17 @@ class Pipeline:
         ee_name = f"{self.spec.name}-ee"
         metas = self._load_meta()
         ids = [i for i in self._ids_with(RECONSTRUCTED) if metas[i].get("maneuver_type") in self.spec.oe_types]
+        # six-degree-of-freedom trim (aileron and rudder trimmed against the roll-off bias), flown
+        # in each maneuver's calibrated wind history (block wind and estimated slow gusts)
+        sim_options = {"trim": "general", "calibrated_wind": True}
         fp = _fingerprint("output_error", self._data_state(ids, RECONSTRUCTED), self._model_hash(ee_name),
-                          list(self.spec.oe_estimate), list(self.spec.oe_outputs))
+                          list(self.spec.oe_estimate), list(self.spec.oe_outputs), sim_options)
 
         def body(run_id: str) -> dict[str, Any]:
             ee = self._stored_model(ee_name)
             ms = [self._load(i, RECONSTRUCTED) for i in ids]
-            # six-degree-of-freedom trim: aileron and rudder trimmed against the roll-off bias
             results = fit_output_error_each(ee, ms, self.aircraft, list(self.spec.oe_estimate),
-                                            list(self.spec.oe_outputs), sim_options={"trim": "general"},
-                                            engine=engine)
+                                            list(self.spec.oe_outputs), sim_options=sim_options, engine=engine)
             per: dict[str, Any] = {}
             for mid, r in zip(ids, results, strict=True):
                 if isinstance(r, OutputErrorResult):
@@ -727,7 +729,10 @@ class Pipeline:
         self.db = Database.init(self.opt.db, exist_ok=True)
         report: Path | None = None
         try:
-            with self._engine() as engine:
+            # every product in the pipeline is small (groups of ~10⁵ × 30, calibration blocks of a
+            # few hundred parameters): BLAS threads only contend with numba and with each other
+            # (docs/STATUS.md, calibration timing); Dask workers are separate processes
+            with self._engine() as engine, threadpool_limits(limits=1, user_api="blas"):
                 steps: list[tuple[str, Callable[[], StageRecord]]] = [
                     ("ingest", self.ingest),
                     ("preprocess", lambda: self.preprocess(engine)),

@@ -65,8 +65,9 @@ def aircraft():
 
 
 def make_maneuver(model, aircraft, controls, outputs, *, mid="m1", V=150.0, h=3000.0, T=12.0, dt=0.04,
-                  mach=None, x0_change=None, noise=None, bias=None, seed=0, extra=None, thrust=None):
-    """Simulate *model* (trimmed at V, h; recorded controls about trim) into a measured Maneuver."""
+                  mach=None, x0_change=None, noise=None, bias=None, seed=0, extra=None, thrust=None, wind=None):
+    """Simulate *model* (trimmed at V, h; recorded controls about trim) into a measured Maneuver
+    (in the NED wind ``wind(t)`` -> (n, 3) when given, recorded as ``wind_n wind_e wind_d``)."""
     from aerofit.sim import SimModel, build_inputs, initial_state, simulate
     from aerofit.sim.trim import trim_longitudinal
 
@@ -78,7 +79,8 @@ def make_maneuver(model, aircraft, controls, outputs, *, mid="m1", V=150.0, h=30
     if thrust is not None:
         ch["Fx_T"] = thrust(t)
     sm = SimModel(aircraft, aero=model, alpha_dot_pass=False)
-    inp = build_inputs(aircraft, TimeHistory(t, ch, name=mid))
+    W = None if wind is None else np.asarray(wind(t), float)
+    inp = build_inputs(aircraft, TimeHistory(t, ch, name=mid), wind_ned=np.zeros(3) if W is None else W)
     tr = trim_longitudinal(sm, inp)
     if x0_change:
         ic = dict(V=V, alpha=tr.alpha, beta=0.0, phi=0.0, theta=tr.theta, psi=0.0, p=0.0, q=0.0, r=0.0, h=h)
@@ -95,6 +97,8 @@ def make_maneuver(model, aircraft, controls, outputs, *, mid="m1", V=150.0, h=30
         if bias and o in bias:
             y = y + bias[o]
         data[o] = y
+    if W is not None:
+        data.update({"wind_n": W[:, 0], "wind_e": W[:, 1], "wind_d": W[:, 2]})
     return Maneuver(ManeuverMeta(mid, mach_nominal=mach if mach is not None else float("nan")), TimeHistory(t, data, name=mid))
 
 
@@ -108,6 +112,23 @@ def lat_maneuver(aircraft):
 
 
 # ---------------------------------------------------------------------------------- known answers
+def test_calibrated_wind_channels_fly_the_maneuver_in_its_gusts(aircraft):
+    """A lateral maneuver flown (truth values) through a known slow gust history, recorded in
+    its wind channels as a calibration writes them: with calibrated_wind the fit recovers the
+    truth exactly (noise-free); flown in calm air the same fit is biased."""
+    gust = lambda t: np.column_stack([0.0 * t, 2.0 * np.sin(0.5 * t), 0.5 * np.sin(0.7 * t + 1.0)])  # noqa: E731
+    m = make_maneuver(linear_model(), aircraft, LAT_CONTROLS, LAT_OUT, mid="gusty", mach=0.46, wind=gust)
+    start = linear_model({"Cn_beta": 0.13, "Cn_r": -0.10, "Cn_dr": -0.05, "Cl_p": -0.35}, name="ee")
+    names = ["Cn_beta", "Cn_r", "Cn_dr", "Cl_p"]
+    truth = np.array([TRUTH[n][2] for n in names])
+    flown = fit_output_error(start, [m], aircraft, estimate=names, outputs=LAT_OUT, cost="wls",
+                             sim_options={"calibrated_wind": True})
+    assert flown.success, flown.summary()
+    np.testing.assert_allclose(flown.value, truth, rtol=1e-6)
+    calm = fit_output_error(start, [m], aircraft, estimate=names, outputs=LAT_OUT, cost="wls")
+    assert np.max(np.abs(calm.value / truth - 1.0)) > 0.01, calm.value
+
+
 def test_noise_free_data_recovers_truth(aircraft, lat_maneuver):
     # Start 30-50 % off; noise-free data generated with the truth values -> exact recovery.
     start = linear_model({"Cn_beta": 0.13, "Cn_r": -0.10, "Cn_dr": -0.05, "Cl_p": -0.35}, name="ee")

@@ -88,6 +88,10 @@ class AerofitSimProblem:
     input_options : mapping, optional
         More keywords for :func:`aerofit.sim.build_inputs` (``fuel_mass``, ``wind_ned``,
         ``delta_T``, ``interconnect``...).
+    calibrated_wind : bool
+        Fly each maneuver in its ``wind_n wind_e wind_d`` channels [m/s, NED] when it has them
+        (what :func:`aerofit.preprocess.apply_calibration` writes: the block wind plus the
+        maneuver's estimated slow gusts), instead of *input_options*' ``wind_ned``.
     recorded_gusts : bool
         Drive the simulation with the maneuver's ``gust_u gust_v gust_w`` channels [m/s, body
         axes] (known only for simulated data, e.g. a campaign's truth; for checking the method
@@ -113,6 +117,7 @@ class AerofitSimProblem:
         n_avg: int = 1,
         input_options: Mapping[str, Any] | None = None,
         recorded_gusts: bool = False,
+        calibrated_wind: bool = False,
     ) -> None:
         from ..sim import OUTPUT_NAMES, SimModel, build_inputs
         from ._oe_kernel import OVERRIDE_NAMES
@@ -166,6 +171,8 @@ class AerofitSimProblem:
             hists.append(hist)
             metas.append(meta)
             opts_m = dict(opts)
+            if calibrated_wind and all(c in hist for c in ("wind_n", "wind_e", "wind_d")):
+                opts_m["wind_ned"] = np.column_stack([np.asarray(hist[c], float) for c in ("wind_n", "wind_e", "wind_d")])
             if "delta_T" not in opts_m:  # the day's ISA temperature deviation, if the maneuver records it
                 dT = meta.get("isa_delta_T", (meta.get("extra") or {}).get("isa_delta_T"))
                 if dT is not None and math.isfinite(float(dT)):
