@@ -27,6 +27,19 @@ from ._layout import N_IN, N_OUT, N_STATE, OUTPUT_NAMES, OUTPUT_UNITS, REASONS, 
 from .inputs import SimInputs
 from .model import SimModel
 
+
+def kernel_array(a: Any, dtype: Any = np.float64) -> np.ndarray:
+    """*a* as a C-contiguous, writable array of *dtype*, copied only when it is not one.
+
+    numba specialises a compiled kernel on the exact array type, read-only included: a frozen
+    trim state or parameter vector would compile a second copy of the simulator (about 25 s on
+    this machine, once per install) beside the one the campaign's writable arrays compiled.
+    Every kernel call goes through this, so each kernel has one signature."""
+    arr = np.asarray(a, dtype=dtype)
+    if arr.flags.c_contiguous and arr.flags.writeable:
+        return arr
+    return np.array(arr, dtype=dtype, order="C")
+
 log = logging.getLogger(__name__)
 
 #: Trajectory-steps from which :func:`simulate` runs a batch on several threads by default
@@ -249,8 +262,9 @@ def simulate(
     outputs = np.empty((B, n_max, N_OUT))
     status = np.zeros(B, dtype=np.int64)
     fail_k = np.zeros(B, dtype=np.int64)
-    args = (np.ascontiguousarray(x0), U, nsamp, dt, idx, int(substeps), np.ascontiguousarray(th),
-            np.ascontiguousarray(act), model.ca, ac, tn1, tm, ta, tt, states, outputs, status, fail_k)
+    K = kernel_array
+    args = (K(x0), U, nsamp, dt, K(idx, np.int64), int(substeps), K(th), K(act, np.bool_), model.ca, K(ac), K(tn1),
+            K(tm), K(ta), K(tt), states, outputs, status, fail_k)
     threads = numba.get_num_threads()
     if parallel is None:
         work = int(np.sum(nsamp[idx])) * int(substeps)
@@ -299,16 +313,19 @@ def rhs(model: SimModel, inputs: SimInputs, theta: np.ndarray | None = None, act
     act = model.active(inputs.meta) if active is None else np.asarray(active, np.bool_)
     ac = model.pack(model.uses_angle_rates(th))
     tn1, tm, ta, tt = model.thrust_arrays()
-    U = np.ascontiguousarray(inputs.U)
+    K = kernel_array
+    U = K(inputs.U)
     n, dt, t0 = inputs.n, inputs.dt, float(inputs.t[0])
     ca = model.ca
-    plan = prepare(np.ascontiguousarray(th), np.ascontiguousarray(act), ca)
+    act = K(act, np.bool_)
+    ac, tn1, tm, ta, tt = K(ac), K(tn1), K(tm), K(ta), K(tt)
+    plan = prepare(K(th), act, ca)
 
     def f(t: float, x: np.ndarray) -> np.ndarray:
         s = (t - t0) / dt
         k = int(np.floor(s)) if segment is None else segment
         k = min(max(k, 0), n - 2)
-        xdot, _, _ = derivative_plan_at(np.ascontiguousarray(x, dtype=float), U, k, s - k, n, dt, plan, act, ca, ac,
+        xdot, _, _ = derivative_plan_at(K(x), U, k, s - k, n, dt, plan, act, ca, ac,
                                         tn1, tm, ta, tt)
         return xdot
     return f
@@ -320,6 +337,7 @@ def evaluate(model: SimModel, inputs: SimInputs, x: np.ndarray, k: int = 0, f: f
     th = model.theta0 if theta is None else np.asarray(theta, float)
     act = model.active(inputs.meta) if active is None else np.asarray(active, np.bool_)
     ac = model.pack(model.uses_angle_rates(th))
-    xdot, _, out = derivative_at(np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(inputs.U), k, f, inputs.n,
-                                 inputs.dt, th, act, model.ca, ac, *model.thrust_arrays())
+    K = kernel_array
+    xdot, _, out = derivative_at(K(x), K(inputs.U), k, f, inputs.n, inputs.dt, K(th), K(act, np.bool_), model.ca,
+                                 K(ac), *(K(a) for a in model.thrust_arrays()))
     return xdot, dict(zip(OUTPUT_NAMES, out.tolist(), strict=True))

@@ -34,6 +34,7 @@ from ._layout import CONTROLS, I_CTRL, I_FT, I_GUST, I_N1, I_WIND
 from .eom import initial_state
 from .inputs import SimInputs, TrimCondition
 from .model import SimModel
+from .simulate import kernel_array
 
 PitchControl = Literal["de", "dH"]
 _LABEL = {"de": "elevator", "dH": "stabilizer", "da": "aileron", "dr": "rudder", "alpha": "angle of attack",
@@ -96,10 +97,11 @@ class _Problem:
     def __init__(self, model: SimModel, inputs: SimInputs, cond: TrimCondition, theta: np.ndarray | None,
                  active: np.ndarray | None) -> None:
         self.model, self.inputs, self.cond = model, inputs, cond
-        self.theta = model.theta0 if theta is None else np.asarray(theta, float)
-        self.active = model.active(inputs.meta) if active is None else np.asarray(active, np.bool_)
-        self.ac = model.pack(model.uses_angle_rates(self.theta))
-        self.tt = model.thrust_arrays()
+        # writable C arrays: one compiled signature for every caller (simulate.kernel_array)
+        self.theta = kernel_array(model.theta0 if theta is None else theta)
+        self.active = kernel_array(model.active(inputs.meta) if active is None else active, np.bool_)
+        self.ac = kernel_array(model.pack(model.uses_angle_rates(self.theta)))
+        self.tt = tuple(kernel_array(a) for a in model.thrust_arrays())
         row = np.array(inputs.U[0])
         row[I_WIND:I_WIND + 3] = 0.0
         row[I_GUST:I_GUST + 3] = 0.0
@@ -140,7 +142,7 @@ class _Problem:
         U2 = np.vstack([row, row])
         c = self.cond
         x = initial_state(c.V, alpha, beta, phi, theta, c.psi, *rates, h=c.h)
-        xdot, _, _ = derivative_at(x, U2, 0, 0.0, 2, self.inputs.dt, self.theta, self.active, self.model.ca,
+        xdot, _, _ = derivative_at(kernel_array(x), U2, 0, 0.0, 2, self.inputs.dt, self.theta, self.active, self.model.ca,
                                    self.ac, *self.tt)
         self.nfev += 1
         return xdot, x
