@@ -28,6 +28,9 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import os
+import subprocess
+import sys
 import time
 import tomllib
 from collections.abc import Callable, Mapping, Sequence
@@ -305,6 +308,20 @@ def _inertial_gaps(th: Any) -> list[str]:
     from .preprocess.compatibility import REQUIRED
 
     return [c for c in REQUIRED if c in th and not np.all(np.isfinite(np.asarray(th[c], float)))]
+
+
+def _start_kernel_warm_up() -> subprocess.Popen[bytes] | None:
+    """Compile the calibration's numba kernels in a second process (the pipeline's own work is
+    single-threaded, so on a fresh install the other core does it while the campaign is
+    generated or imported; ~20 s of the demo).  ``AEROFIT_WARMUP=0`` turns it off; any failure
+    only means the calibration compiles its kernels itself."""
+    if os.environ.get("AEROFIT_WARMUP", "1") == "0":
+        return None
+    try:
+        return subprocess.Popen([sys.executable, "-c", "from aerofit.preprocess._kinematics import warm_up; warm_up()"],
+                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    except OSError:
+        return None
 
 
 def _fingerprint(*parts: Any) -> str:
@@ -728,6 +745,7 @@ class Pipeline:
         self.opt.out.mkdir(parents=True, exist_ok=True)
         self.db = Database.init(self.opt.db, exist_ok=True)
         report: Path | None = None
+        warm = _start_kernel_warm_up()
         try:
             # every product in the pipeline is small (groups of ~10⁵ × 30, calibration blocks of a
             # few hundred parameters): BLAS threads only contend with numba and with each other
@@ -745,6 +763,8 @@ class Pipeline:
                     ("report", self.report),
                 ]
                 for name, fn in steps:
+                    if name == "calibrate" and warm is not None:
+                        warm.wait()  # its kernels compiled beside the ingest; never two compilers at once
                     self.on_stage(name, "start")
                     fn()
                     if self.opt.stop_after == name:
@@ -752,6 +772,9 @@ class Pipeline:
             if self.records and self.records[-1].stage == "report":
                 report = Path(self.records[-1].summary["report"])
         finally:
+            if warm is not None and warm.poll() is None:
+                warm.kill()
+                warm.wait()
             self.db.close()
         return PipelineResult(self.spec, self.records, report, time.perf_counter() - t0)
 

@@ -103,3 +103,13 @@ def test_missing_channel_names_channel_and_stage(block) -> None:  # type: ignore
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             preprocess(th, ac)
+
+
+def test_warm_up_compiles_the_signatures_calibration_uses(block) -> None:  # type: ignore[no-untyped-def]
+    """The pipeline's background warm-up must compile exactly what calibrate calls: after a
+    calibration and a warm-up in one process each kernel has one compiled signature."""
+    from aerofit.preprocess import _kinematics as kin
+
+    kin.warm_up()
+    for f in (kin.outputs, kin.spline_delay, kin.support_gram):
+        assert len(f.signatures) == 1, (f, f.signatures)

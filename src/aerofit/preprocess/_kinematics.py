@@ -288,3 +288,19 @@ def support_gram(B: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
             G[a, b] = acc
             G[b, a] = acc
     return G
+
+
+def warm_up(n: int = 16) -> None:
+    """Compile (or load from numba's cache) every kernel of this module with the argument
+    types the calibration uses, on a few dummy samples.  ``aerofit demo``/``run`` does this in
+    a second process while the first generates or imports the campaign, so the calibration
+    stage finds its kernels compiled (about 20 s on this machine for a fresh install)."""
+    t = np.arange(n) * 0.02
+    z3 = np.zeros((n, 3))
+    acc = z3.copy()
+    acc[:, 2] = -9.80665
+    Y = outputs(t, acc, z3.copy(), np.array([100.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0, 0.0]), 0.0, 9.80665,
+                z3.copy(), z3.copy(), z3.copy(), z3.copy())
+    spline_delay(t, np.ascontiguousarray(Y), 0.01, True)
+    lo = np.zeros(Y.shape[1], dtype=np.int64)
+    support_gram(np.ascontiguousarray(Y), lo, np.full(Y.shape[1], n, dtype=np.int64))

@@ -455,7 +455,7 @@ def _prepare(data: Maneuver | TimeHistory, aircraft: Aircraft, opt: Compatibilit
     z = {o: np.array(th[o], dtype=float) for o in outs}
     def offset(name: str, used: bool) -> np.ndarray:
         r = sensor_offset(aircraft, name, cg, notes if used else None)
-        return np.ascontiguousarray(np.broadcast_to(r, (th.n, 3)), dtype=float)
+        return np.array(np.broadcast_to(r, (th.n, 3)), dtype=float)  # writable: one kernel signature
 
     u = np.column_stack([acc, omega])
     sig_u = np.array([fourier_smooth(u[:, i], th.dt).noise_std if th.n >= 8 else 0.0 for i in range(6)])
