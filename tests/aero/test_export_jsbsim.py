@@ -123,3 +123,58 @@ def test_jsbsim_export_refuses_bad_arguments(tmp_path):
         export_jsbsim(m, tmp_path / "a.xml", frame="body")
     with pytest.raises(ModelSpecError, match="not an aerofit variable"):
         export_jsbsim(m, tmp_path / "a.xml", properties={"elevator": "fcs/x"})
+
+
+TRAJ_PROPS = ["attitude/phi-rad", "attitude/theta-rad", "attitude/psi-rad", "position/h-sl-ft", "velocities/p-rad_sec",
+              "velocities/q-rad_sec", "velocities/r-rad_sec", "simulation/sim-time-sec"]
+
+
+def _aerofit_flight(model, ac, rec):  # type: ignore[no-untyped-def]
+    """aerofit's simulation of *model* from JSBSim's first recorded state, driven by its surfaces."""
+    from aerofit.sim import SimModel, build_inputs, simulate
+    from aerofit.sim.eom import initial_state
+
+    t = rec["simulation/sim-time-sec"] - rec["simulation/sim-time-sec"][0]
+    n = t.size
+    ch = {"de": rec["fcs/elevator-pos-rad"], "da": 0.5 * (rec["fcs/left-aileron-pos-rad"] - rec["fcs/right-aileron-pos-rad"]),
+          "dr": rec["fcs/rudder-pos-rad"], "dsp": rec["fcs/spoiler-pos-rad"], "dF": rec["fcs/flap-pos-rad"],
+          "dLG": rec["gear/gear-pos-norm"], "fuel_mass": np.zeros(n)}  # the export's mass: fuel_mass=0
+    ch.update({k: np.zeros(n) for k in ("dH", "det", "dtr", "dpylon")})
+    ins = build_inputs(ac, t=t, channels=ch, meta={"flap_deg": 0.0, "gear": "up", "spoiler_interconnect": False},
+                       thrust="none")  # the exported aircraft has no engines
+    x0 = initial_state(rec["velocities/vt-fps"][0] * FT, rec["aero/alpha-rad"][0], rec["aero/beta-rad"][0],
+                       rec["attitude/phi-rad"][0], rec["attitude/theta-rad"][0], rec["attitude/psi-rad"][0],
+                       rec["velocities/p-rad_sec"][0], rec["velocities/q-rad_sec"][0], rec["velocities/r-rad_sec"][0],
+                       h=rec["position/h-sl-ft"][0] * FT)
+    res = simulate(SimModel(ac, aero=table_model(model)), ins, x0, mode="absolute")
+    assert not res.diverged[0]
+    return {c: res.output(c)[0] for c in ("p", "q", "r", "alpha", "beta", "V", "phi", "theta")}
+
+
+def test_jsbsim_trajectory_of_the_export_matches_aerofit_simulation(tmp_path):
+    """JSBSim flies the exported truth model (its own equations of motion, round rotating earth,
+    its integrators); aerofit flies the same model from JSBSim's first state with its recorded
+    surfaces.  Tolerance: 3 % of each channel's range over 4 s.  Measured: p 0.6 %, q 2.2 %,
+    r 0.8 %, α 1.1 %, β 0.9 %, V 1.0 %, φ 1.1 %, θ 0.7 % — the largest at the elevator's square-wave
+    switches (JSBSim holds each step's value, aerofit interpolates between samples) plus
+    JSBSim's latitude-dependent gravity and earth rate.  A model error the size of the
+    baseline's flaws (10–40 % in single derivatives) leaves the band (checked)."""
+    ac = s3b.aircraft()
+    root = write_jsbsim_aircraft(s3b.truth_model(), ac, tmp_path, "s3b", frame="wind")
+    old = list(PROPS)
+    PROPS.extend(TRAJ_PROPS)
+    try:
+        rec = fly(root, "s3b", 0.0, "up", seconds=4.0)
+    finally:
+        PROPS[:] = old
+    flight = {"p": rec["velocities/p-rad_sec"], "q": rec["velocities/q-rad_sec"], "r": rec["velocities/r-rad_sec"],
+              "alpha": rec["aero/alpha-rad"], "beta": rec["aero/beta-rad"], "V": rec["velocities/vt-fps"] * FT,
+              "phi": rec["attitude/phi-rad"], "theta": rec["attitude/theta-rad"]}
+
+    def rel_err(sim):  # type: ignore[no-untyped-def]
+        return {c: float(np.max(np.abs(sim[c] - flight[c])) / np.ptp(flight[c])) for c in flight}
+
+    same = rel_err(_aerofit_flight(s3b.truth_model(), ac, rec))
+    assert all(v < 0.03 for v in same.values()), same
+    flawed = rel_err(_aerofit_flight(s3b.baseline_model(), ac, rec))
+    assert max(flawed.values()) > 0.1, flawed
