@@ -571,15 +571,12 @@ class _Problem:
         self.idx: list[list[int]] = []
         self.keys: list[list[str]] = []
         wv = wv or [[] for _ in preps]
-        prior: list[int] = []
         for m, p in enumerate(preps):
             loc = [f"{n}[{p.id}]" for n in own + ics[m] + wv[m]]
-            prior += list(range(len(names) + len(own) + len(ics[m]), len(names) + len(loc)))
             self.idx.append(list(range(len(shared))) + list(range(len(names), len(names) + len(loc))))
             self.keys.append(shared + own + ics[m] + wv[m])
             names += loc
         self.names = names
-        self.prior_idx = np.asarray(prior, dtype=np.intp)
         # (indices, L⁻¹) per maneuver and wind component
         self.priors: list[tuple[np.ndarray, np.ndarray]] = []
         for m in range(len(preps)):
@@ -734,7 +731,7 @@ class _Problem:
         return [B * self.row_weights(m)[:, None] for m, B in enumerate(self.raw_jacobian_blocks(theta))]
 
     def jac(self, theta: np.ndarray) -> np.ndarray:
-        J = np.zeros((self.n_res + self.prior_idx.size, theta.size))
+        J = np.zeros((self.n_res + sum(ix.size for ix, _ in self.priors), theta.size))
         row0 = 0
         for m, B in enumerate(self.jacobian_blocks(theta)):
             J[row0:row0 + B.shape[0], self.idx[m]] = B
