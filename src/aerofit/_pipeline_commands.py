@@ -122,6 +122,15 @@ def print_summary(result: Any) -> None:
         console.print(t)
     except KeyError:
         pass
+    failures = result.failures()
+    if failures:
+        t = Table(title="left out or failed, per item (the run went on with the rest)")
+        for c in ("stage", "item", "why"):
+            t.add_column(c)
+        for stage, per in failures.items():
+            for item, why in per.items():
+                t.add_row(stage, item, why)
+        console.print(t)
     if result.report:
         console.print(f"report: [bold]{result.report}[/bold]")
     console.print(f"total {result.seconds:.1f} s")

@@ -15,8 +15,15 @@ Stages, in order, each a function call on the database::
 Resuming: every stage records a run in the database with its settings and a fingerprint of its
 inputs (the data hashes of the revisions it reads, the models it starts from).  A later run
 with the same fingerprint skips the stage and reuses its stored result, unless ``recompute``
-names it (or is ``True``).  Per-maneuver stages map over :class:`aerofit.parallel.Engine`, so
-``--workers N`` / ``--scheduler ADDRESS`` move them onto Dask.
+names it (or is ``True``).  A stage that stores a revision per maneuver (preprocess,
+reconstruct) and whose run did not finish (the process was killed, the user pressed Ctrl-C) is
+taken up again under the same run: the revisions it had stored are kept, the rest are made.
+
+Per-maneuver stages map over :class:`aerofit.parallel.Engine`, so ``--workers N`` /
+``--scheduler ADDRESS`` move them onto Dask.  Their tasks carry maneuver ids, load their inputs
+from the database and store their revisions where they run; a worker that dies mid-task has its
+work rerun elsewhere, and a maneuver already stored by the run is not stored again.  The
+in-process engine runs the same task functions, so both paths store the same revisions.
 
 A stage that fails for one maneuver (a trim that does not exist, a diverging simulation, a
 calibration that does not converge) records that in its result and the report; the pipeline goes
@@ -46,7 +53,7 @@ from ._cliutil import _clean
 from .aero.model import AeroModel
 from .aircraft import Aircraft
 from .errors import AerofitError, DataError, SchemaError, suggest
-from .parallel import Engine, TaskFailure
+from .parallel import Engine, TaskFailure, local_database, revision_of_run
 
 log = logging.getLogger(__name__)
 
@@ -254,34 +261,94 @@ class PipelineResult:
                 return s
         raise KeyError(name)
 
+    def failures(self) -> dict[str, dict[str, str]]:
+        """What each stage could not do, per item (maneuver or calibration block): ``{stage: {item: why}}``.
+
+        Stages that did everything are left out; an empty dict means nothing failed.
+        """
+        out: dict[str, dict[str, str]] = {}
+        for s in self.stages:
+            failed = s.summary.get("failed") or {}
+            if s.stage == "calibrate":
+                per = {b: str(s.summary["blocks"][b].get("message", "failed")) for b in failed}
+                per.update({m: f"left out of its block's fit: {why}"
+                            for m, why in (s.summary.get("left_out") or {}).items()})
+            elif s.stage == "output_error":  # the Mach average's exclusions: "id: reason"
+                per = {}
+                for f in failed:
+                    item, _, why = str(f).partition(": ")
+                    per[item] = why
+            else:
+                per = {str(k): str(v) for k, v in dict(failed).items()}
+            if per:
+                out[s.stage] = per
+        return out
+
     def to_dict(self) -> dict[str, Any]:
         return {"campaign": self.spec.name, "seconds": self.seconds, "report": str(self.report) if self.report else None,
                 "stages": [{"stage": s.stage, "run_id": s.run_id, "reused": s.reused, "seconds": s.seconds,
-                            "summary": s.summary} for s in self.stages]}
+                            "summary": s.summary} for s in self.stages],
+                "failures": self.failures()}
 
 
 # =============================================================================================
-# Per-maneuver work (module-level functions so Dask can ship them)
+# Per-maneuver work: module-level functions, so that Dask can ship them.  A task gets a maneuver
+# id (and the revision it reads), opens the database where it runs (local_database: once per
+# worker), loads its input, and stores what it made there; what every task needs (the aircraft,
+# a model, options) comes in ``common=``, sent to each worker once.  The in-process engine runs
+# the same functions on the same database, so both paths store the same revisions.
+# A task first asks whether this run has stored its revision already (revision_of_run): Dask
+# reruns the chunk of a worker that died, and a resumed run reruns a stage that did not finish,
+# and neither may store a maneuver twice.
 # =============================================================================================
-def _preprocess_one(item: tuple[Any, Aircraft]) -> Any:
+def _preprocess_stored(mid: str, db_path: str, run_id: str, aircraft: Aircraft) -> dict[str, Any]:
+    """Preprocess raw maneuver *mid*; its revision number and the stage's notes on it."""
     from .preprocess import preprocess
 
-    maneuver, aircraft = item
-    return preprocess(maneuver, aircraft)
+    db = local_database(db_path)
+    key = f"preprocess/{mid}"
+    rev = revision_of_run(db, mid, run_id, "preprocess")
+    if rev is not None:
+        notes = db.load_result(run_id, key)["notes"] if db.results(run_id=run_id, key=key) else []
+        return {"rev": rev, "notes": notes}
+    r = preprocess(db.maneuver(mid, "raw"), aircraft)
+    if r.notes:  # stored before the revision, so that a maneuver found done has its notes too
+        db.save_result(run_id, key, {"notes": list(r.notes)})
+    return {"rev": db.add_derived(mid, r.data, "raw", run_id, "preprocess"), "notes": list(r.notes)}
 
 
-def _calibrate_one(item: tuple[str, list[Any], Aircraft, Mapping[str, Any]]) -> Any:
+def _calibrate_stored(item: tuple[str, list[tuple[str, int]]], db_path: str, aircraft: Aircraft,
+                      options: Mapping[str, Any]) -> Any:
+    """Calibrate one block from its members' ``(id, revision)``; the Calibration (stored by the caller)."""
     from .preprocess import CompatibilityOptions, calibrate
 
-    block, maneuvers, aircraft, options = item
-    return calibrate(maneuvers, aircraft, CompatibilityOptions.from_dict(options), block=block)
+    block, members = item
+    db = local_database(db_path)
+    return calibrate([db.maneuver(m, rev) for m, rev in members], aircraft, CompatibilityOptions.from_dict(options),
+                     block=block)
 
 
-def _reconstruct_one(item: tuple[Any, Aircraft]) -> Any:
+def _reconstruct_stored(item: tuple[str, int], db_path: str, run_id: str, aircraft: Aircraft) -> int:
+    """Reconstruct the coefficients of maneuver ``item = (id, parent revision)``; the revision stored."""
     from .reconstruct import reconstruct
 
-    maneuver, aircraft = item
-    return reconstruct(maneuver, aircraft)
+    mid, parent = item
+    db = local_database(db_path)
+    rev = revision_of_run(db, mid, run_id, "reconstruct")
+    if rev is not None:
+        return rev
+    return db.add_derived(mid, reconstruct(db.maneuver(mid, parent), aircraft).data, parent, run_id, "reconstruct")
+
+
+def _output_error_stored(item: tuple[str, int], db_path: str, run_id: str, model: AeroModel, aircraft: Aircraft,
+                         estimator: Any, sim_options: Mapping[str, Any]) -> Any:
+    """Fit *estimator*'s corrections on maneuver ``item = (id, revision)``: its OutputErrorResult,
+    also stored as ``output_error/<id>`` of the run (a rerun replaces it, never adds a second)."""
+    mid, rev = item
+    db = local_database(db_path)
+    r = estimator.fit(model, [db.maneuver(mid, rev)], aircraft, **dict(sim_options))
+    db.save_result(run_id, f"output_error/{mid}", r.to_dict())
+    return r
 
 
 # Plausibility limits of a calibration (flight-test practice): vane scale factors within ±50 %,
@@ -344,6 +411,7 @@ class Pipeline:
         self._aircraft: Aircraft | None = None
         self.records: list[StageRecord] = []
         self.artifacts: dict[str, Any] = {}  # in-memory results handed from stage to stage (figures, objects)
+        self._shared: dict[str, Any] = {}  # objects placed on the engine's workers (Engine.share) for this run
 
     # ---- helpers -----------------------------------------------------------------------------
     @property
@@ -398,11 +466,20 @@ class Pipeline:
         return self.db.maneuver(mid, self._revision(mid, stages).rev)
 
     def _stage(self, stage: str, fingerprint: str, body: Callable[[str], dict[str, Any]],
-               settings: Mapping[str, Any] | None = None) -> StageRecord:
+               settings: Mapping[str, Any] | None = None, resumable: bool = False) -> StageRecord:
+        """Reuse the stored run of *stage* with this *fingerprint*, or run *body* in a new run.
+
+        *resumable*: *body*'s tasks skip what their run has stored already (revision_of_run), so
+        a run of this stage with the same fingerprint that did not finish (the process died or was
+        interrupted) is taken up again under its own id; what it had stored is not stored twice.
+        """
         t0 = time.perf_counter()
+        run_id = None
         if not self.opt.recompute_stage(stage):
             for run in reversed(self.db.runs(stage)):
-                if run.status == "ok" and run.settings.get("_fingerprint") == fingerprint:
+                if run.settings.get("_fingerprint") != fingerprint:
+                    continue
+                if run.status == "ok":
                     try:
                         summary = self.db.load_result(run.id, "summary")
                     except AerofitError:
@@ -411,8 +488,14 @@ class Pipeline:
                     self.records.append(rec)
                     self.on_stage(stage, f"reused run {run.id}")
                     return rec
-        run_id = self.db.start_run(stage, {**dict(settings or {}), "_fingerprint": fingerprint},
-                                   {"campaign": self.spec.name})
+                if resumable and run_id is None:
+                    run_id = run.id  # the newest unfinished one, unless a finished one follows
+            if run_id is not None:
+                log.info("%s: resuming unfinished run %s", stage, run_id)
+                self.on_stage(stage, f"resuming run {run_id}")
+        if run_id is None:
+            run_id = self.db.start_run(stage, {**dict(settings or {}), "_fingerprint": fingerprint},
+                                       {"campaign": self.spec.name})
         status = "failed"
         try:
             summary = _clean(body(run_id))  # NaN -> None, numpy -> Python, as every --json output
@@ -428,12 +511,23 @@ class Pipeline:
     def _engine(self) -> Engine:
         return Engine(scheduler=self.opt.scheduler, workers=self.opt.workers)
 
-    def _map(self, engine: Engine, func: Callable[[Any], Any], items: Sequence[Any], keys: Sequence[str],
-             label: str) -> list[Any]:
+    def _map(self, engine: Engine, func: Callable[..., Any], items: Sequence[Any], keys: Sequence[str],
+             label: str, common: Sequence[Any] = ()) -> list[Any]:
         from ._cliutil import progress_bar
 
         with progress_bar(len(items), label, quiet=self.opt.quiet) as advance:
-            return engine.map(func, items, keys=keys, progress=advance)
+            return engine.map(func, items, keys=keys, progress=advance, common=common)
+
+    @property
+    def _db_path(self) -> str:
+        """Where the tasks open the database (an absolute path: Dask workers may run elsewhere)."""
+        return str(Path(self.db.path).resolve())
+
+    def _on_workers(self, engine: Engine, name: str, obj: Any) -> Any:
+        """*obj* sent to every worker once for all the maps of this run (``common=`` of each)."""
+        if name not in self._shared:
+            self._shared[name] = engine.share(obj)
+        return self._shared[name]
 
     # ---- stages ------------------------------------------------------------------------------
     def ingest(self) -> StageRecord:
@@ -473,21 +567,19 @@ class Pipeline:
         fp = _fingerprint("preprocess", self._data_state(ids, ("raw",)))
 
         def body(run_id: str) -> dict[str, Any]:
-            ms = [self.db.maneuver(i, "raw") for i in ids]
-            res = self._map(engine, _preprocess_one, [(m, self.aircraft) for m in ms], ids, "preprocess")
+            res = self._map(engine, _preprocess_stored, ids, ids, "preprocess",
+                            (self._db_path, run_id, self._on_workers(engine, "aircraft", self.aircraft)))
             failed, notes = {}, {}
             for mid, r in zip(ids, res, strict=True):
                 if isinstance(r, TaskFailure):
                     failed[mid] = str(r)
-                    continue
-                self.db.add_derived(mid, r.data, "raw", run_id, "preprocess")
-                if r.notes:
-                    notes[mid] = list(r.notes)
+                elif r["notes"]:
+                    notes[mid] = r["notes"]
             if failed:
                 log.warning("preprocess failed for %d maneuvers: %s", len(failed), "; ".join(failed.values()))
             return {"n": len(ids), "failed": failed, "notes": notes}
 
-        return self._stage("preprocess", fp, body)
+        return self._stage("preprocess", fp, body, resumable=True)
 
     def calibrate(self, engine: Engine) -> StageRecord:
         from .preprocess import Calibration, apply_calibration
@@ -505,9 +597,11 @@ class Pipeline:
             # calibration is still applied to it) rather than failing the whole block.
             loaded = {m: self._load(m, ("preprocess",)) for m in ids}
             left_out = {m: gaps for m in ids if (gaps := _inertial_gaps(loaded[m].data))}
-            items = [(b, [loaded[m] for m in mids if m not in left_out], self.aircraft, dict(self.spec.calibration))
-                     for b, mids in blocks.items()]
-            res = self._map(engine, _calibrate_one, items, list(blocks), "calibrate")
+            members = {b: [(m, self._revision(m, ("preprocess",)).rev) for m in mids if m not in left_out]
+                       for b, mids in blocks.items()}
+            res = self._map(engine, _calibrate_stored, list(members.items()), list(blocks), "calibrate",
+                            (self._db_path, self._on_workers(engine, "aircraft", self.aircraft),
+                             dict(self.spec.calibration)))
             out: dict[str, Any] = {}
             for (b, mids), cal in zip(blocks.items(), res, strict=True):
                 if isinstance(cal, TaskFailure):
@@ -525,7 +619,7 @@ class Pipeline:
                     opts["time_skew"] = [o for o in opts.get("time_skew", ()) if f"tau_{o}" not in drop]
                     if "estimate" in opts:
                         opts["estimate"] = [e for e in opts["estimate"] if e not in drop]
-                    again = _calibrate_one((b, [loaded[m] for m in mids if m not in left_out], self.aircraft, opts))
+                    again = _calibrate_stored((b, members[b]), self._db_path, self.aircraft, opts)
                     if again.success and not _implausible(again):
                         retry_note = (f"first fit converged to implausible values ({'; '.join(implausible)}); "
                                       f"refitted holding {', '.join(sorted(drop))} at zero")
@@ -559,19 +653,13 @@ class Pipeline:
         fp = _fingerprint("reconstruct", self._data_state(ids, src))
 
         def body(run_id: str) -> dict[str, Any]:
-            parents = [self._revision(i, src).rev for i in ids]
-            ms = [self.db.maneuver(i, r) for i, r in zip(ids, parents, strict=True)]
-            res = self._map(engine, _reconstruct_one, [(m, self.aircraft) for m in ms], ids, "reconstruct")
-            failed = {}
-            for mid, par, r in zip(ids, parents, res, strict=True):
-                if isinstance(r, TaskFailure):
-                    failed[mid] = str(r)
-                    continue
-                th = r.data if hasattr(r, "data") else r
-                self.db.add_derived(mid, th, par, run_id, "reconstruct")
+            items = [(i, self._revision(i, src).rev) for i in ids]
+            res = self._map(engine, _reconstruct_stored, items, ids, "reconstruct",
+                            (self._db_path, run_id, self._on_workers(engine, "aircraft", self.aircraft)))
+            failed = {mid: str(r) for mid, r in zip(ids, res, strict=True) if isinstance(r, TaskFailure)}
             return {"n": len(ids), "failed": failed}
 
-        return self._stage("reconstruct", fp, body)
+        return self._stage("reconstruct", fp, body, resumable=True)
 
     def _groups_of_axis(self, axis: str) -> list[str]:
         suffix = "-lon" if axis == "longitudinal" else "-lat"
@@ -624,7 +712,7 @@ class Pipeline:
         return AeroModel.from_dict(payload["model"], where=f"stored model {name!r}")
 
     def output_error(self, engine: Engine) -> StageRecord:
-        from .estimate.output_error import OutputErrorResult, average_by_mach, fit_output_error_each
+        from .estimate.output_error import OutputErrorEstimator, OutputErrorResult, average_by_mach
 
         ee_name = f"{self.spec.name}-ee"
         metas = self._load_meta()
@@ -637,14 +725,15 @@ class Pipeline:
 
         def body(run_id: str) -> dict[str, Any]:
             ee = self._stored_model(ee_name)
-            ms = [self._load(i, RECONSTRUCTED) for i in ids]
-            results = fit_output_error_each(ee, ms, self.aircraft, list(self.spec.oe_estimate),
-                                            list(self.spec.oe_outputs), sim_options=sim_options, engine=engine)
+            est = OutputErrorEstimator(list(self.spec.oe_estimate), list(self.spec.oe_outputs))
+            items = [(i, self._revision(i, RECONSTRUCTED).rev) for i in ids]
+            results = self._map(engine, _output_error_stored, items, ids, "output error",
+                                (self._db_path, run_id, engine.share(ee),
+                                 self._on_workers(engine, "aircraft", self.aircraft), est, sim_options))
             per: dict[str, Any] = {}
             for mid, r in zip(ids, results, strict=True):
                 if isinstance(r, OutputErrorResult):
-                    per[mid] = r.to_dict()
-                    self.db.save_result(run_id, f"output_error/{mid}", r.to_dict())
+                    per[mid] = r.to_dict()  # the task stored it
                 else:
                     per[mid] = {"success": False, "message": str(r)}
             avg = average_by_mach(results)
@@ -750,6 +839,7 @@ class Pipeline:
             # every product in the pipeline is small (groups of ~10⁵ × 30, calibration blocks of a
             # few hundred parameters): BLAS threads only contend with numba and with each other
             # (docs/STATUS.md, calibration timing); Dask workers are separate processes
+            self._shared = {}
             with self._engine() as engine, threadpool_limits(limits=1, user_api="blas"):
                 steps: list[tuple[str, Callable[[], StageRecord]]] = [
                     ("ingest", self.ingest),

@@ -1,0 +1,269 @@
+"""Faults through the real pipeline (issue 9, robustness): ``aerofit run`` on a 2-worker local
+Dask cluster with one worker SIGKILLed in the middle of a stage's database write, and an
+in-process run interrupted in the middle of a stage and run again.
+
+Data: block B1 of the bundled reference campaign (9 maneuvers, seed 0), delivered as CSV with its
+mapping, aircraft and baseline (as ``aerofit campaign generate --no-import`` writes them), run
+through ingest, preprocess, calibrate and reconstruct (``--stop-after reconstruct``; a light
+calibration, so that the test takes seconds).  The reference is the same campaign run in process
+without faults; its revisions are checked against the stage functions applied directly.
+
+After a fault the database must pass SQLite's integrity and foreign-key checks and
+``Database.verify()``, every maneuver must have exactly one revision per stage with the content
+of the undisturbed run, and a further run must reuse everything and store nothing.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sqlite3
+import threading
+import time
+import tomllib
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from aerofit.campaign.generate import generate_campaign
+from aerofit.pipeline import CampaignSpec, PipelineOptions, run_pipeline
+from aerofit.store import Database
+from aerofit.store import database as database_module
+
+ROOT = Path(__file__).resolve().parents[2]
+STAGES = ["raw", "preprocess", "calibrate", "reconstruct"]
+VICTIM = "B1-05-aileron_3211"
+
+pytestmark = pytest.mark.skipif(not hasattr(signal, "SIGKILL"), reason="needs SIGKILL (POSIX)")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _no_warm_up() -> Any:
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("AEROFIT_WARMUP", "0")  # no kernel compiler in a second process beside the test
+        yield
+
+
+@pytest.fixture(scope="module")
+def campaign(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The campaign file of block B1, delivered as files."""
+    root = tmp_path_factory.mktemp("faults")
+    generate_campaign(root, seed=0, blocks=["B1"], import_db=False)
+    doc = tomllib.loads((ROOT / "examples" / "campaign" / "campaign.toml").read_text())
+    lines = [f'name = "{doc["name"]}"', 'aircraft = "aircraft.toml"', 'baseline = "baseline.toml"',
+             f'model = "{(ROOT / "src/aerofit/campaign/data/s3b_ee_model.toml").as_posix()}"',
+             "[data]", 'files = ["raw/*.csv"]', 'mapping = "raw/mapping.toml"',
+             # biases, vane errors and the block wind only: seconds instead of the demo's minute
+             "[calibration]", 'estimate = ["b_ax", "b_ay", "b_az", "b_p", "b_q", "b_r", "k_alpha", "b_alpha", '
+                              '"k_beta", "b_beta", "b_V", "w_n", "w_e"]']
+    for g, q in doc["groups"].items():
+        if g.startswith("CCGU"):
+            lines += [f"[groups.{g}]", f"configuration = {json.dumps(q['configuration'])}",
+                      f"maneuver_type = {json.dumps(q['maneuver_type'])}"]
+    (root / "campaign.toml").write_text("\n".join(lines) + "\n")
+    return root / "campaign.toml"
+
+
+def _options(root: Path, name: str, **kw: Any) -> PipelineOptions:
+    return PipelineOptions(db=root / name, out=root / f"{name}-out", quiet=True, stop_after="reconstruct", **kw)
+
+
+@pytest.fixture(scope="module")
+def reference(campaign: Path) -> dict[str, Any]:
+    """An undisturbed in-process run: content hashes of each maneuver's revisions, stage by stage,
+    and what it reported as not done."""
+    spec = CampaignSpec.from_toml(campaign)
+    res = run_pipeline(spec, _options(campaign.parent, "reference"))
+    # the campaign's own dropouts: one roll capture has a long heading gap, so the block's
+    # calibration is fitted without it (and applied to it); nothing else is left undone
+    assert res.failures() == {"calibrate": {"B1-09-bank_to_bank_aileron":
+                                            "left out of its block's fit: unrepaired dropouts in psi"}}
+    return {"contents": _contents(campaign.parent / "reference"), "failures": res.failures()}
+
+
+def _contents(path: Path) -> dict[str, list[str]]:
+    with Database.open(path) as db:
+        out = {}
+        for mid in db.ids():
+            revs = db.revisions(mid)
+            assert [r.stage for r in revs] == STAGES, (mid, [r.stage for r in revs])  # one revision per stage
+            out[mid] = [r.data_sha256 for r in revs]
+        return out
+
+
+def assert_consistent(path: Path) -> None:
+    con = sqlite3.connect(path / "catalog.sqlite")
+    try:
+        assert con.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+        assert con.execute("PRAGMA foreign_key_check").fetchall() == []
+    finally:
+        con.close()
+    with Database.open(path) as db:
+        assert db.verify() == []  # every revision has its file, every file its hash
+
+
+def _stored(path: Path) -> dict[str, Any]:
+    """What the stages stored: catalog rows of revisions, results and calibrations, and the data files."""
+    con = sqlite3.connect(f"file:{path / 'catalog.sqlite'}?mode=ro", uri=True)
+    try:
+        rows = {t: sorted(map(repr, con.execute(f"SELECT * FROM {t}")))
+                for t in ("revisions", "results", "calibrations", "runs")}
+    finally:
+        con.close()
+    return {**rows, "files": sorted(p.relative_to(path).as_posix() for p in (path / "data").rglob("*") if p.is_file())}
+
+
+def _arm(stage: str, action: Callable[[], None], nth: int = 1) -> Callable[[], None]:
+    """In this process: call *action* inside the catalog transaction of the *nth* write of a *stage*
+    revision (once).  Returns the function that disarms it."""
+    original = Database.add_derived
+    current = {"stage": "", "count": 0}
+
+    def add_derived(self: Database, maneuver_id: str, timehistory: Any, parent_revision: int | str,
+                    run_id: str, stage_: str) -> int:
+        current["stage"] = stage_
+        return original(self, maneuver_id, timehistory, parent_revision, run_id, stage_)
+
+    def hook(point: str) -> None:
+        if point == "in_transaction" and current["stage"] == stage:
+            current["count"] += 1
+            if current["count"] == nth:
+                action()
+
+    def disarm() -> None:
+        Database.add_derived = original  # type: ignore[method-assign]
+        database_module._crash_hook = None
+
+    Database.add_derived = add_derived  # type: ignore[method-assign]
+    database_module._crash_hook = hook
+    return disarm
+
+
+# --------------------------------------------------------------------------- in process
+def test_reference_revisions_are_the_stage_functions_applied_directly(campaign: Path,
+                                                                      reference: dict[str, Any]) -> None:
+    from aerofit.preprocess import preprocess
+    from aerofit.reconstruct import reconstruct
+    from aerofit.store._parquet import content_sha256
+
+    with Database.open(campaign.parent / "reference") as db:
+        ac = db.aircraft()
+        for mid, hashes in reference["contents"].items():
+            assert content_sha256(preprocess(db.maneuver(mid, "raw"), ac).data) == hashes[1]
+            assert content_sha256(reconstruct(db.maneuver(mid, "calibrate"), ac).data) == hashes[3]
+
+
+def test_an_interrupted_run_resumes_its_unfinished_stage_without_storing_twice(
+        campaign: Path, reference: dict[str, Any]) -> None:
+    root = campaign.parent
+    spec = CampaignSpec.from_toml(campaign)
+
+    def interrupt() -> None:
+        raise KeyboardInterrupt  # the user's Ctrl-C (or a crash) in the middle of the 4th write
+
+    disarm = _arm("reconstruct", interrupt, nth=4)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            run_pipeline(spec, _options(root, "interrupted"))
+    finally:
+        disarm()
+    with Database.open(root / "interrupted") as db:
+        (run,) = db.runs("reconstruct")
+        assert run.status == "failed"
+        done = [m for m in db.ids() if any(r.stage == "reconstruct" for r in db.revisions(m))]
+        assert len(done) == 3
+    assert_consistent(root / "interrupted")
+    res = run_pipeline(spec, _options(root, "interrupted"))
+    rec = res.stage("reconstruct")
+    assert not rec.reused and rec.run_id == run.id  # the unfinished run taken up again, not a new one
+    assert [s.reused for s in res.stages] == [True, True, True, False]
+    assert_consistent(root / "interrupted")
+    assert _contents(root / "interrupted") == reference["contents"]
+    with Database.open(root / "interrupted") as db:
+        assert [r.status for r in db.runs("reconstruct")] == ["ok"]
+        assert db.orphans() == []  # the interrupted write removed its file again
+
+
+# --------------------------------------------------------------------------- on Dask
+def _arm_worker(marker: str) -> int:
+    """On a worker: pause inside the transaction of VICTIM's reconstruct revision, having written
+    this process's pid to *marker*, until killed."""
+
+    def pause() -> None:
+        if not Path(marker).exists():
+            Path(marker).write_text(str(os.getpid()))
+            time.sleep(60)  # killed long before
+
+    original = Database.add_derived
+    current = {"write": ("", "")}
+
+    def add_derived(self: Database, maneuver_id: str, timehistory: Any, parent_revision: int | str,
+                    run_id: str, stage: str) -> int:
+        current["write"] = (maneuver_id, stage)
+        return original(self, maneuver_id, timehistory, parent_revision, run_id, stage)
+
+    def hook(point: str) -> None:
+        if point == "in_transaction" and current["write"] == (VICTIM, "reconstruct"):
+            pause()
+
+    Database.add_derived = add_derived  # type: ignore[method-assign]
+    database_module._crash_hook = hook
+    return os.getpid()
+
+
+def test_aerofit_run_on_dask_with_a_worker_killed_mid_stage(campaign: Path, reference: dict[str, Any]) -> None:
+    distributed = pytest.importorskip("dask.distributed", reason="the Dask engine needs the optional dask extra")
+    from aerofit.cli import main
+
+    root = campaign.parent
+    db_path = root / "dask"
+    marker = root / "victim.pid"
+    killed: list[int] = []
+    finished = threading.Event()
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                                  host="127.0.0.1") as cluster, distributed.Client(cluster) as client:
+        pids = set(client.run(_arm_worker, str(marker)).values())
+        assert len(pids) == 2
+
+        def kill_when_paused() -> None:
+            while not (marker.exists() and marker.read_text()):
+                if finished.is_set():
+                    return
+                time.sleep(0.01)
+            pid = int(marker.read_text())
+            assert pid in pids  # a worker of this cluster, not this process
+            os.kill(pid, signal.SIGKILL)
+            killed.append(pid)
+
+        killer = threading.Thread(target=kill_when_paused)
+        killer.start()
+        out = root / "dask.json"
+        try:
+            rc = main(["--db", str(db_path), "-q", "run", str(campaign), "--out", str(root / "dask-out"),
+                       "--scheduler", cluster.scheduler_address, "--stop-after", "reconstruct", "--json", str(out)])
+        finally:
+            finished.set()
+            killer.join()
+        assert killed, "the victim's write never paused"
+        assert killed[0] not in set(client.run(os.getpid).values())  # it was really gone
+    assert rc == 0
+    result = json.loads(out.read_text())
+    assert [s["stage"] for s in result["stages"]] == ["ingest", *STAGES[1:]]
+    # the lost chunk was rerun on a live worker: nothing failed that did not fail in process
+    assert result["failures"] == reference["failures"]
+    assert_consistent(db_path)
+    assert _contents(db_path) == reference["contents"]  # one revision per stage, the in-process content
+    with Database.open(db_path) as db:
+        (orphan,) = db.orphans()  # the killed write's file, placed before its transaction
+        assert orphan.relative_to(db_path).parts[:2] == ("data", VICTIM)
+        assert db.gc(min_age_s=0.0) == [orphan]
+    # run again (in process): every stage is reused, nothing is stored
+    before = _stored(db_path)
+    assert main(["--db", str(db_path), "-q", "run", str(campaign), "--out", str(root / "dask-out"),
+                 "--stop-after", "reconstruct", "--json", str(out)]) == 0
+    assert all(s["reused"] for s in json.loads(out.read_text())["stages"])
+    assert _stored(db_path) == before
+    assert_consistent(db_path)
