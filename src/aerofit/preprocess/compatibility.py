@@ -185,7 +185,8 @@ class CompatibilityOptions:
 
     estimate : sensor parameters to estimate (names in :data:`SENSOR_PARAMETERS`); parameters
         whose outputs are absent are dropped with a note.
-    fixed : values of parameters held (not estimated); unlisted held parameters are 0.
+    fixed : values of parameters held (not estimated; sensor parameters and time skews
+        ``tau_<output>``); unlisted held parameters are 0.
     per_maneuver : estimated parameters that get one value per maneuver instead of per block.
     outputs : outputs fitted (default: those of :data:`OUTPUTS` present; ``h`` only when there
         is no ``vd``: pressure altitude is not geometric altitude, the GPS vertical speed is
@@ -198,6 +199,10 @@ class CompatibilityOptions:
         with ``wind_scale_length`` [m] the coefficients are correlated as Dryden turbulence of
         that scale length is (frozen turbulence at the maneuver's mean airspeed, the transverse
         correlation function ``σ² e^(−ξ)(1 − ξ/2)``, ``ξ = V|Δt|/L``), else independent.
+    instrumented : outputs fitted by instrumental variables (module docstring: turbulence), e.g.
+        ``("alpha_vane",)``: their residuals are projected, per maneuver, onto the span of the
+        *instruments*, measured control channels (``("de",)``) each delayed by 0 …
+        ``instrument_memory`` [s] in steps of ``instrument_step`` [s], and a constant.
     """
 
     estimate: tuple[str, ...] = DEFAULT_ESTIMATE
@@ -218,12 +223,17 @@ class CompatibilityOptions:
     wind_knot_spacing: float = 3.0
     wind_variation_sigma: float = 0.5
     wind_scale_length: float | None = None
+    instrumented: tuple[str, ...] = ()
+    instruments: tuple[str, ...] = ()
+    instrument_memory: float = 3.0
+    instrument_step: float = 0.1
 
     def __post_init__(self) -> None:
         for w in self.wind_variation:
             if w not in _WIND:
                 raise SchemaError(f"unknown wind_variation component {w!r}{suggest(w, _WIND)}; allowed: {list(_WIND)}")
-        for k in ("wind_knot_spacing", "wind_variation_sigma", "wind_scale_length"):
+        for k in ("wind_knot_spacing", "wind_variation_sigma", "wind_scale_length", "instrument_memory",
+                  "instrument_step"):
             v = getattr(self, k)
             if v is None and k == "wind_scale_length":
                 continue
@@ -231,7 +241,10 @@ class CompatibilityOptions:
                 raise SchemaError(f"compatibility option {k} must be a positive number, got {v!r}")
         for n in (*self.estimate, *self.fixed, *self.initial):
             parameter_info(n)
-        for o in (*(self.outputs or ()), *self.time_skew):
+        if self.instrumented and not self.instruments:
+            raise SchemaError("compatibility option instrumented needs instruments (measured control channels, "
+                              "e.g. ['de'])")
+        for o in (*(self.outputs or ()), *self.time_skew, *self.instrumented):
             if o not in OUTPUTS:
                 raise SchemaError(f"unknown compatibility output {o!r}{suggest(o, OUTPUTS)}; allowed: {list(OUTPUTS)}")
         for n in self.per_maneuver:
@@ -251,7 +264,7 @@ class CompatibilityOptions:
             if k not in names:
                 raise SchemaError(f"unknown compatibility option {k!r}{suggest(k, names)}")
         kw = dict(d)
-        for k in ("estimate", "per_maneuver", "time_skew", "outputs", "wind_variation"):
+        for k in ("estimate", "per_maneuver", "time_skew", "outputs", "wind_variation", "instrumented", "instruments"):
             if kw.get(k) is not None:
                 kw[k] = tuple(kw[k])
         return cls(**kw)
@@ -318,7 +331,8 @@ class Calibration:
 
     def sensor_values(self, maneuver: str | None = None) -> dict[str, float]:
         """Every sensor parameter (and skew) with the value used for *maneuver*."""
-        keys = list(SENSOR_PARAMETERS) + sorted({n.split("[")[0] for n in self.names if n.startswith("tau_")})
+        keys = list(SENSOR_PARAMETERS) + sorted({n.split("[")[0] for n in (*self.names, *self.held)
+                                                 if n.startswith("tau_")})
         return {k: self.value(k, maneuver) for k in keys}
 
     def estimates(self) -> dict[str, tuple[float, float]]:
@@ -410,6 +424,16 @@ class _Prepared:
     input_sigma: np.ndarray = field(default_factory=lambda: np.zeros(6))  # noise std of ax ay az p q r
     wind_knots: np.ndarray | None = None  # knot vector of the wind-deviation B-splines (option wind_variation)
     wind_basis: np.ndarray | None = None  # (n, nb) their values at the samples
+    instrumented: tuple[str, ...] = ()  # outputs whose residuals are projected onto the instruments
+    instrument_basis: np.ndarray | None = None  # (n, r) orthonormal basis of the instruments' span
+
+    def project(self, o: str, x: np.ndarray) -> np.ndarray:
+        """*x* (residual or Jacobian rows of output *o*) projected onto the instruments' span
+        when *o* is instrumented, else *x* itself."""
+        Q = self.instrument_basis
+        if Q is None or o not in self.instrumented:
+            return x
+        return np.asarray(Q @ (Q.T @ x))
 
 
 WIND_SPLINE_DEGREE = 3
@@ -459,9 +483,34 @@ def _prepare(data: Maneuver | TimeHistory, aircraft: Aircraft, opt: Compatibilit
 
     u = np.column_stack([acc, omega])
     sig_u = np.array([fourier_smooth(u[:, i], th.dt).noise_std if th.n >= 8 else 0.0 for i in range(6)])
+    instrumented = tuple(o for o in opt.instrumented if o in outs)
+    basis = instrument_basis(th, mid, opt) if instrumented else None
     return _Prepared(mid, np.array(th.t), np.ascontiguousarray(acc), np.ascontiguousarray(omega),
                      offset("alpha_vane", "alpha_vane" in outs), offset("beta_vane", "beta_vane" in outs),
-                     offset("pitot", False), z, sig_u)
+                     offset("pitot", False), z, sig_u, instrumented=instrumented, instrument_basis=basis)
+
+
+def instrument_basis(th: TimeHistory, mid: str, opt: CompatibilityOptions) -> np.ndarray:
+    """Orthonormal basis (n, r) of the span of a constant and each instrument channel delayed by
+    0, step, … memory seconds (the first value held before the record starts): the linear
+    responses to the controls over that memory.  Columns that add less than 1e-8 of the largest
+    singular value (a control held still) are left out."""
+    th.require(list(opt.instruments), needed_by="instrumental-variable data compatibility (option instruments)")
+    lags = np.unique(np.round(np.arange(0.0, opt.instrument_memory + 1e-9, opt.instrument_step) / th.dt).astype(int))
+    cols = [np.ones(th.n)]
+    for c in opt.instruments:
+        u = np.array(th[c], dtype=float)
+        if not np.all(np.isfinite(u)):
+            raise DataError(f"{mid}: instrument channel {c!r} has missing samples; instrumental variables need it "
+                            "complete (repair its dropouts, or choose another instrument)")
+        u = u - u[0]
+        for lag in lags:
+            cols.append(np.concatenate([np.zeros(min(lag, th.n)), u[:max(th.n - lag, 0)]]))
+    Z = np.column_stack(cols)
+    Z = Z / np.maximum(np.linalg.norm(Z, axis=0), 1e-300)
+    U, sv, _ = np.linalg.svd(Z, full_matrices=False)
+    r = int(np.sum(sv > 1e-8 * sv[0]))
+    return np.ascontiguousarray(U[:, :r])
 
 
 _COLUMN = {o: i for i, o in enumerate(OUTPUTS)}
@@ -530,13 +579,17 @@ def simulate_outputs(prep: _Prepared, P: Mapping[str, float], g: float = G0) -> 
     return _sensor_outputs(prep, P, _model_raw(prep, P, g))
 
 
-def _residuals_of(prep: _Prepared, y: Mapping[str, np.ndarray], outputs: Sequence[str]) -> dict[str, np.ndarray]:
+def _residuals_of(prep: _Prepared, y: Mapping[str, np.ndarray], outputs: Sequence[str],
+                  project: bool = True) -> dict[str, np.ndarray]:
+    """Measured minus model per output; instrumented outputs projected (unless *project* is False)."""
     res = {}
     for o in outputs:
         d = prep.z[o] - y[o]
         if o == "psi":
             d = wrap_angle(d)
         res[o] = np.where(np.isfinite(prep.z[o]), d, 0.0)  # missing samples carry no information
+        if project:
+            res[o] = prep.project(o, res[o])
     return res
 
 
@@ -619,6 +672,15 @@ class _Problem:
         p = self.preps[m]
         self.nfev += 1
         return _residuals_of(p, simulate_outputs(p, self.params(theta, m), self.g), self._outs(m))
+
+    def unprojected_residuals(self, theta: np.ndarray, m: int) -> dict[str, np.ndarray]:
+        """Residuals of maneuver m with the instrumented outputs not projected (noise levels,
+        fit statistics, the residual autocorrelation)."""
+        p = self.preps[m]
+        if not p.instrumented:
+            return self.raw_residuals(theta, m)
+        self.nfev += 1
+        return _residuals_of(p, simulate_outputs(p, self.params(theta, m), self.g), self._outs(m), project=False)
 
     def all_raw_residuals(self, theta: np.ndarray) -> list[dict[str, np.ndarray]]:
         key = theta.tobytes()
@@ -718,6 +780,8 @@ class _Problem:
             bad = ~np.isfinite(p.z[o])
             if bad.any():
                 G[bad] = 0.0
+            if o in p.instrumented:
+                G[:] = p.project(o, G)
         return B
 
     def raw_jacobian_blocks(self, theta: np.ndarray) -> list[np.ndarray]:
@@ -1044,15 +1108,15 @@ def _colored_information(prob: _Problem, theta: np.ndarray) -> np.ndarray:
     :func:`_colored_covariance` to rounding).
     """
     A = np.zeros((theta.size, theta.size))
-    r_all = prob.fun(theta)
-    row0 = 0
     for m, B in enumerate(prob.jacobian_blocks(theta)):
         n = prob.preps[m].t.size
         k = len(prob.rows[m])
-        rm = r_all[row0:row0 + B.shape[0]]
-        row0 += B.shape[0]
         if n < 2 or k == 0:
             continue
+        # the error's autocorrelation: for an instrumented output that of the residual before
+        # its projection (the projected Jacobian rows carry the projection: (PS)ᵀR(PS))
+        res = prob.unprojected_residuals(theta, m)
+        rm = np.concatenate([res[o] / prob.sigma[o] for o, _ in prob.rows[m]])
         L = sp_fft.next_fast_len(2 * n - 1, real=True)
         Sh = sp_fft.rfft(B.reshape(k, n, -1), n=L, axis=1)  # (k, F, cols)
         vh = sp_fft.rfft(rm.reshape(k, n), n=L, axis=1)  # (k, F)
@@ -1176,6 +1240,8 @@ def _calibrate(
         else:
             notes.append(f"tau_{o} not estimated: no {o} output")
     held = {k: float(opt.fixed.get(k, 0.0)) for k in SENSOR_PARAMETERS if k not in estimate}
+    # a time skew known from elsewhere (e.g. an instrumented fit) is held when not estimated
+    held.update({k: float(v) for k, v in opt.fixed.items() if k.startswith("tau_") and k not in estimate})
     shared = [n for n in estimate if n not in opt.per_maneuver]
     own = [n for n in estimate if n in opt.per_maneuver]
     has_h = "h" in present
@@ -1256,7 +1322,7 @@ def _calibrate(
         sums = {o: 0.0 for o in outputs}
         counts = {o: 0 for o in outputs}
         for m in range(len(preps)):
-            for o, d in prob.raw_residuals(theta, m).items():
+            for o, d in prob.unprojected_residuals(theta, m).items():
                 ok = np.isfinite(preps[m].z[o])
                 sums[o] += float(np.sum(d[ok] ** 2))
                 counts[o] += int(ok.sum())
@@ -1294,7 +1360,7 @@ def _calibrate(
     fit: dict[str, dict[str, dict[str, float]]] = {}
     for m, p in enumerate(preps):
         fit[p.id] = {}
-        for o, d in prob.raw_residuals(theta, m).items():
+        for o, d in prob.unprojected_residuals(theta, m).items():
             ok = np.isfinite(p.z[o])
             fit[p.id][o] = {"rms": float(np.sqrt(np.mean(d[ok] ** 2))), "mean": float(np.mean(d[ok])),
                             "rms_measured": float(np.sqrt(np.mean((p.z[o][ok] - np.mean(p.z[o][ok])) ** 2)))}

@@ -1,0 +1,111 @@
+"""Data compatibility with instrumental variables (options ``instrumented`` / ``instruments``).
+
+Provenance of the truth: the analytic flights of _flight.py (exact kinematics, the C_be·Ẇ term
+in the specific force): a heading-change turn in calm air, which separates the wind from the air
+data, and the longitudinal flight flown through a vertical gust of a few seconds' period.  As in
+flight, the aircraft responds to the gust: its kinematic angle of attack takes up a share of the
+gust angle, earlier than the air-relative one (built in: α_kin = α_lon + 0.7·gust(t + 0.15 s),
+α_air = α_lon + gust(t)), so the gust correlates with the motion the vane is calibrated
+against.  The elevator is an open-loop input, independent of the gust: it and its delayed
+copies are valid instruments, and the vane residual projected onto their span carries the
+elevator-driven motion, not the gust.  Measured with seed 5: the ordinary fit gives k_alpha
+0.100 and b_alpha 0.0070 for a true 0.06 and 0.01 (14 and 12 conventional standard errors
+off); the instrumented fit 0.054, 0.0106 and tau 0.0632 s for 0.06 s, each within 2.1 of its
+conventional standard errors.  Without the gust both fits recover every error.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from _flight import Flight, SensorErrors, doublet, lon_flight, make_aircraft, measure, truth, turn_flight
+
+from aerofit.errors import ChannelError, SchemaError
+from aerofit.preprocess import CompatibilityOptions, calibrate, preprocess
+from aerofit.store.records import Channel, Maneuver
+
+ERRORS = SensorErrors(tau_alpha_vane=0.06)
+W0 = np.array([3.0, -2.0, 0.0])
+V0 = 62.0
+# gust angle of attack: sinusoids in the short-period band (periods 2-4.5 s), incommensurate
+# with the elevator doublets; the kinematic angle of attack takes up SHARE of it, LEAD earlier
+_GUST = ((0.012, 0.6, 0.3), (0.010, 0.95, 1.1), (0.008, 1.3, 2.0))
+SHARE, LEAD = 0.7, 0.15
+
+
+def _gust(t):  # type: ignore[no-untyped-def]
+    return sum(a * np.sin(w * t + p) for a, w, p in _GUST)
+
+
+def _flight_and_wind():  # type: ignore[no-untyped-def]
+    lon = lon_flight(V0=V0)
+    fl = Flight(V=lon.V, alpha=lambda t: lon.alpha(t) + _gust(t), beta=lon.beta, phi=lon.phi,
+                theta=lon.theta, psi=lon.psi)
+
+    def wind(t):  # type: ignore[no-untyped-def]
+        # α_air ≈ α_kin − W_d/V (air-mass velocity W_d downward): α_kin = α_lon + SHARE·gust(t + LEAD)
+        g = V0 * (SHARE * _gust(t + LEAD) - _gust(t))
+        return W0 + np.stack([0 * g, 0 * g, g], axis=-1)
+
+    return fl, wind
+
+
+def _elevator(t: np.ndarray) -> np.ndarray:
+    """The pilot's inputs that drive lon_flight's angle-of-attack doublets (0.15 s before)."""
+    return np.real(doublet(0.06, 3.0 - 0.15, 0.9)(t) + doublet(0.05, 8.0 - 0.1, 0.5)(t))
+
+
+@pytest.fixture(scope="module")
+def fits():  # type: ignore[no-untyped-def]
+    return _fit()
+
+
+def _fit():  # type: ignore[no-untyped-def]
+    ac = make_aircraft()
+    rng = np.random.default_rng(5)
+    fl, wind = _flight_and_wind()
+    mans = []
+    # the heading-change turn (no elevator input, calm air) separates the wind from the air data
+    for mid, flight, T, w in (("TURN", turn_flight(T=40.0), 40.0, tuple(W0)), ("LON", fl, 24.0, wind)):
+        t = np.arange(0.0, T, 0.02)
+        m = measure(truth(flight, t, wind=w), ac, ERRORS, rng, maneuver_id=mid)
+        de = _elevator(t) if mid == "LON" else np.zeros(t.size)
+        mans.append(Maneuver(m.meta, m.data.with_channels({"de": Channel(de, "rad")})))
+    pre = [preprocess(m, ac).data for m in mans]
+    estimate = ("k_alpha", "b_alpha", "k_beta", "b_beta", "b_V", "b_ax", "b_ay", "b_az", "b_p", "b_q", "b_r", "w_n", "w_e")
+    base = dict(input_noise_draws=20, estimate=estimate, time_skew=("alpha_vane",))
+    ols = calibrate(pre, ac, CompatibilityOptions(**base), block="B1")  # type: ignore[arg-type]
+    iv = calibrate(pre, ac, CompatibilityOptions(**base, instrumented=("alpha_vane",), instruments=("de",)),  # type: ignore[arg-type]
+                   block="B1")
+    return ac, pre, ols, iv
+
+
+def test_ordinary_fit_is_biased_by_the_gust(fits) -> None:  # type: ignore[no-untyped-def]
+    *_, ols, _ = fits
+    assert ols.success, ols.message
+    for name in ("k_alpha", "b_alpha"):
+        v, s = ols.value(name), ols.std_white[ols.names.index(name)]
+        assert abs(v - getattr(ERRORS, name)) > 5 * s, (name, v, s)
+
+
+def test_instrumented_fit_recovers_the_vane_errors(fits) -> None:  # type: ignore[no-untyped-def]
+    *_, iv = fits
+    assert iv.success, iv.message
+    for name, tol in (("k_alpha", 0.01), ("tau_alpha_vane", 0.006), ("b_alpha", 1e-3)):
+        v, s = iv.value(name), iv.std_white[iv.names.index(name)]
+        want = getattr(ERRORS, name)
+        assert abs(v - want) < 3 * s, (name, v, want, s)  # even the conventional (white) bound
+        assert iv.std_of(name) >= s  # the coloured-residual bound is the wider one
+        assert abs(v - want) < tol, (name, v, want)
+    # fit statistics are of the unprojected residuals: the gust is still in them
+    assert iv.fit["LON"]["alpha_vane"]["rms"] > 2 * ERRORS.noise["vane"]
+
+
+def test_instrument_options_are_checked(fits) -> None:  # type: ignore[no-untyped-def]
+    ac, pre, *_ = fits
+    with pytest.raises(SchemaError, match="instruments"):
+        CompatibilityOptions(instrumented=("alpha_vane",))
+    with pytest.raises(SchemaError, match="unknown compatibility output"):
+        CompatibilityOptions(instrumented=("alpha",), instruments=("de",))
+    with pytest.raises(ChannelError, match="dr.*instrumental"):
+        calibrate(pre, ac, CompatibilityOptions(instrumented=("alpha_vane",), instruments=("dr",)))
