@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from _flight import Flight, SensorErrors, doublet, lon_flight, make_aircraft, measure, truth, turn_flight
 
-from aerofit.errors import ChannelError, SchemaError
+from aerofit.errors import ChannelError, DataError, SchemaError
 from aerofit.preprocess import CompatibilityOptions, calibrate, preprocess
 from aerofit.store.records import Channel, Maneuver
 
@@ -109,3 +109,17 @@ def test_instrument_options_are_checked(fits) -> None:  # type: ignore[no-untype
         CompatibilityOptions(instrumented=("alpha",), instruments=("de",))
     with pytest.raises(ChannelError, match="dr.*instrumental"):
         calibrate(pre, ac, CompatibilityOptions(instrumented=("alpha_vane",), instruments=("dr",)))
+
+
+def test_missing_instrument_samples_are_interpolated_and_noted(fits) -> None:  # type: ignore[no-untyped-def]
+    ac, pre, *_ = fits
+    de = np.array(pre[1]["de"])
+    de[300:310] = np.nan
+    holed = [pre[0], pre[1].with_channels({"de": Channel(de, "rad", dropouts=~np.isfinite(de))})]
+    opt = CompatibilityOptions(estimate=("k_alpha", "b_alpha", "b_az", "w_n", "w_e"), instrumented=("alpha_vane",),
+                               instruments=("de",), input_noise_draws=0, noise_iterations=1)
+    cal = calibrate(holed, ac, opt, block="B1")
+    assert any("instrument de: 10 missing samples interpolated" in n for n in cal.notes), cal.notes
+    dead = [pre[0], pre[1].with_channels({"de": Channel(np.full(de.size, np.nan), "rad", dropouts=np.ones(de.size, bool))})]
+    with pytest.raises(DataError, match="LON: instrument channel 'de' has no valid samples"):
+        calibrate(dead, ac, opt, block="B1")

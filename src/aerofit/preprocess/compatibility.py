@@ -46,6 +46,19 @@ cheap (the wind only enters the air data, not the integration).  Gust content fa
 the knot spacing stays in the residuals; the vane scale factors are then determined by the
 maneuver's own faster sideslip and angle-of-attack motion.
 
+Gusts in the short-period band are the other danger: the aircraft responds to them, so the gust
+angle of attack correlates with the kinematic one at the frequencies that carry the vane scale
+factor and time skew, and no wind spline slow enough to leave the maneuver alone can follow
+them (on the reference campaign tau_alpha came out up to 7 σ long).  Option ``instrumented``
+fits chosen outputs by instrumental variables (Söderström & Stoica, *System Identification*,
+ch. 8): each maneuver's residual of such an output is projected onto the span of the
+*instruments*, measured open-loop control inputs and their delayed copies over a few seconds
+(the linear responses to the controls), which the gust does not drive.  The estimate then
+rests on the control-driven motion alone; the projected residual's Jacobian rows are the
+projected ones, the noise levels, fit statistics and the coloured-residual covariance
+(``(PS)ᵀR(PS)``, ``R`` from the unprojected residual) use the residual before projection.
+A closed-loop input (a pilot correcting the gust) is not a valid instrument.
+
 Standard errors are Cramér–Rao bounds from the weighted Jacobian, by default corrected for
 coloured residuals (Morelli & Klein, AIAA 95-3499; METHODS.md §2): ``M⁻¹ Sᵀ R S M⁻¹`` with the
 biased residual autocorrelation ``R`` per output and maneuver, plus the contribution of the
@@ -484,13 +497,13 @@ def _prepare(data: Maneuver | TimeHistory, aircraft: Aircraft, opt: Compatibilit
     u = np.column_stack([acc, omega])
     sig_u = np.array([fourier_smooth(u[:, i], th.dt).noise_std if th.n >= 8 else 0.0 for i in range(6)])
     instrumented = tuple(o for o in opt.instrumented if o in outs)
-    basis = instrument_basis(th, mid, opt) if instrumented else None
+    basis = instrument_basis(th, mid, opt, notes) if instrumented else None
     return _Prepared(mid, np.array(th.t), np.ascontiguousarray(acc), np.ascontiguousarray(omega),
                      offset("alpha_vane", "alpha_vane" in outs), offset("beta_vane", "beta_vane" in outs),
                      offset("pitot", False), z, sig_u, instrumented=instrumented, instrument_basis=basis)
 
 
-def instrument_basis(th: TimeHistory, mid: str, opt: CompatibilityOptions) -> np.ndarray:
+def instrument_basis(th: TimeHistory, mid: str, opt: CompatibilityOptions, notes: list[str]) -> np.ndarray:
     """Orthonormal basis (n, r) of the span of a constant and each instrument channel delayed by
     0, step, … memory seconds (the first value held before the record starts): the linear
     responses to the controls over that memory.  Columns that add less than 1e-8 of the largest
@@ -500,9 +513,13 @@ def instrument_basis(th: TimeHistory, mid: str, opt: CompatibilityOptions) -> np
     cols = [np.ones(th.n)]
     for c in opt.instruments:
         u = np.array(th[c], dtype=float)
-        if not np.all(np.isfinite(u)):
-            raise DataError(f"{mid}: instrument channel {c!r} has missing samples; instrumental variables need it "
-                            "complete (repair its dropouts, or choose another instrument)")
+        ok = np.isfinite(u)
+        if ok.sum() < 2:
+            raise DataError(f"{mid}: instrument channel {c!r} has no valid samples; instrumental variables need "
+                            "it (choose another instrument)")
+        if not ok.all():  # an instrument only has to be independent of the errors: interpolating keeps that
+            u = np.interp(th.t, th.t[ok], u[ok])
+            notes.append(f"{mid}: instrument {c}: {int((~ok).sum())} missing samples interpolated")
         u = u - u[0]
         for lag in lags:
             cols.append(np.concatenate([np.zeros(min(lag, th.n)), u[:max(th.n - lag, 0)]]))
