@@ -7,10 +7,11 @@ folder) until there are N of them — each replica is a distinct maneuver to eve
 costs seconds instead of flying N maneuvers.  The N raw maneuvers are imported into a benchmark
 database (not timed).
 
-Stages, as the pipeline runs them on a database (the per-maneuver ones map over
+Stages, as the pipeline runs them on a database, with the pipeline's own task functions
+(``aerofit.pipeline._preprocess_stored`` and its siblings; the per-maneuver ones map over
 :class:`aerofit.parallel.Engine`; a task carries a maneuver id and the revision to read, loads
-its data through :func:`aerofit.parallel.local_database` and stores its own revision; the
-aircraft and the model go to each worker once through ``common=``):
+its data through :func:`aerofit.parallel.local_database` and stores its own revision or result;
+the aircraft and the model go to each worker once through ``common=``):
 
 * preprocess   every maneuver: load raw, preprocess, store the revision
 * reconstruct  every maneuver: load the preprocessed revision, reconstruct, store (no calibration:
@@ -19,7 +20,7 @@ aircraft and the model go to each worker once through ``common=``):
   the lateral ones) in one regression per coefficient over every replica, in memory (loading the
   reconstructed revisions included)
 * output error  the paper's directional corrections (Cn_beta, Cn_rs, Cn_dr) on every rudder
-  maneuver, from its reconstructed revision; a small result comes back
+  maneuver, from its reconstructed revision; the task stores its result and returns it
 
 Both paths run the same task functions on the same database, so both pay for loading and storing;
 the Dask results are checked against the in-process ones (revision content hashes, output-error
@@ -50,40 +51,6 @@ import numpy as np
 
 OE_PARAMS = ["Cn_beta", "Cn_rs", "Cn_dr"]
 OE_OUTPUTS = ["beta", "p", "r", "phi", "ay"]
-
-
-# ---- the per-maneuver tasks: an id (and the revision to read) in, a revision number or small result out
-def _preprocess_id(mid: str, db_path: str, run_id: str, ac: Any) -> int:
-    from aerofit.parallel import local_database, revision_of_run
-    from aerofit.preprocess import preprocess
-
-    db = local_database(db_path)
-    done = revision_of_run(db, mid, run_id, "preprocess")  # a rerun after a lost worker
-    if done is not None:
-        return done
-    return db.add_derived(mid, preprocess(db.maneuver(mid, "raw"), ac).data, "raw", run_id, "preprocess")
-
-
-def _reconstruct_id(item: tuple[str, int], db_path: str, run_id: str, ac: Any) -> int:
-    from aerofit.parallel import local_database, revision_of_run
-    from aerofit.reconstruct import reconstruct
-
-    mid, parent = item
-    db = local_database(db_path)
-    done = revision_of_run(db, mid, run_id, "reconstruct")
-    if done is not None:
-        return done
-    return db.add_derived(mid, reconstruct(db.maneuver(mid, parent).data, ac).data, parent, run_id, "reconstruct")
-
-
-def _oe_id(item: tuple[str, int], db_path: str, model: Any, ac: Any) -> tuple[bool, list[float]]:
-    from aerofit.estimate.output_error import fit_output_error
-    from aerofit.parallel import local_database
-
-    mid, rev = item
-    man = local_database(db_path).maneuver(mid, rev)
-    r = fit_output_error(model, [man], ac, OE_PARAMS, OE_OUTPUTS, sim_options={"trim": "general"})
-    return (bool(r.success), [float(v) for v in r.increment])
 
 
 def _spin(k: int) -> float:
@@ -180,7 +147,9 @@ def run_chain(db_path: Path, ac: Any, engines: dict[str, Any], ee_model: Any) ->
     produced (for comparing the paths).  ``<stage>_task_s`` is the time spent inside the tasks."""
     from aerofit.estimate.equation_error import EquationError, maneuver_data
     from aerofit.estimate.increments import fit_groups
+    from aerofit.estimate.output_error import OutputErrorEstimator
     from aerofit.parallel import TaskFailure
+    from aerofit.pipeline import _output_error_stored, _preprocess_stored, _reconstruct_stored
     from aerofit.store import Database
 
     db = Database.open(db_path)
@@ -191,12 +160,12 @@ def run_chain(db_path: Path, ac: Any, engines: dict[str, Any], ee_model: Any) ->
                                      for name, eng in engines.items()}
     for name, eng in engines.items():
         s = st[name]
-        pre = _mapped(eng, _preprocess_id, ids, ids, (path, db.start_run("preprocess"), s["ac"]), s["times"],
+        pre = _mapped(eng, _preprocess_stored, ids, ids, (path, db.start_run("preprocess"), s["ac"]), s["times"],
                       "preprocess")
-        s["good"] = [(m, r) for m, r in zip(ids, pre, strict=True) if not isinstance(r, TaskFailure)]
+        s["good"] = [(m, r["rev"]) for m, r in zip(ids, pre, strict=True) if not isinstance(r, TaskFailure)]
     for name, eng in engines.items():
         s = st[name]
-        rec = _mapped(eng, _reconstruct_id, s["good"], [m for m, _ in s["good"]],
+        rec = _mapped(eng, _reconstruct_stored, s["good"], [m for m, _ in s["good"]],
                       (path, db.start_run("reconstruct"), s["ac"]), s["times"], "reconstruct")
         s["done"] = [(m, r) for (m, _), r in zip(s["good"], rec, strict=True) if not isinstance(r, TaskFailure)]
         s["out"]["revisions"] = {m: db.revisions(m)[r].data_sha256 for m, r in s["done"]}
@@ -212,12 +181,15 @@ def run_chain(db_path: Path, ac: Any, engines: dict[str, Any], ee_model: Any) ->
                          for c in coefs}}
         s["fitted"] = fit_groups(ee_model, data, base_group="CCGU", estimator=est).model
         s["times"]["equation_error"] = time.perf_counter() - t0
+    oe_est = OutputErrorEstimator(OE_PARAMS, OE_OUTPUTS)
     for name, eng in engines.items():
         s = st[name]
         rud = [(m, r) for m, r in s["done"] if metas[m].maneuver_type.startswith("rudder")]
-        oe = _mapped(eng, _oe_id, rud, [m for m, _ in rud], (path, eng.share(s["fitted"]), s["ac"]), s["times"],
-                     "output_error")
-        s["out"]["oe"] = {m: r for (m, _), r in zip(rud, oe, strict=True) if not isinstance(r, TaskFailure)}
+        oe = _mapped(eng, _output_error_stored, rud, [m for m, _ in rud],
+                     (path, db.start_run("output_error"), eng.share(s["fitted"]), s["ac"], oe_est, {"trim": "general"}),
+                     s["times"], "output_error")
+        s["out"]["oe"] = {m: (bool(r.success), [float(v) for v in r.increment])
+                          for (m, _), r in zip(rud, oe, strict=True) if not isinstance(r, TaskFailure)}
         s["times"]["n_rudder"] = float(len(rud))
         s["times"]["oe_converged"] = float(sum(1 for r in s["out"]["oe"].values() if r[0]))
         s["times"]["failed"] = float(len(ids) - len(s["done"]) + len(rud) - len(s["out"]["oe"]))
