@@ -96,6 +96,8 @@ def main() -> None:
         sim["measured_states"] = ()
     if args.data == "truth":
         sim["recorded_gusts"] = True  # the truth's turbulence; winds from the per-sample channels
+    else:
+        sim["calibrated_wind"] = True  # fly in the calibration's wind history, as the pipeline does
 
     results, truth_corr = [], {}
     t0 = time.perf_counter()

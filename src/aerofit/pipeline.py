@@ -213,6 +213,11 @@ DEMO_CALIBRATION: dict[str, Any] = {
     "wind_variation": ["w_n", "w_e", "w_d"],
     "wind_knot_spacing": 3.0,
     "wind_variation_sigma": 0.5,
+    # ... and its gusts in the short-period band, which no such spline follows, correlate with the
+    # aircraft's response: they biased tau_alpha by up to 7 sigma.  The vanes are fitted by
+    # instrumental variables, the open-loop control inputs being independent of the gust
+    "instrumented": ["alpha_vane", "beta_vane"],
+    "instruments": ["de", "da", "dr"],
 }
 
 
