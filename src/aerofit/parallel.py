@@ -27,7 +27,8 @@ Efficient on a cluster (each of these is a no-op in process):
 A worker that dies takes its chunk with it: Dask reruns that chunk elsewhere (up to its
 ``allowed-failures``); when the chunk keeps killing workers, each of its items is rerun alone,
 with nothing else in flight, so only the item that kills a worker is reported
-(``TaskFailure``), not its neighbours.
+(``TaskFailure``), not its neighbours.  When every worker holding the shared arguments has died
+(Dask cannot recover scattered data), they are sent again and the chunks that lost them rerun.
 A rerun task may have done part of its work already: tasks that write must be idempotent
 (e.g. skip a maneuver that already has its revision from this run).
 """
@@ -57,6 +58,15 @@ R = TypeVar("R")
 
 #: chunks in flight per worker thread: one running, one queued behind it (hides the round trip)
 IN_FLIGHT_PER_THREAD = 2
+#: times a task cancelled for lost shared arguments is sent again before its items are failures
+MAX_RESEND = 1
+
+
+@dataclass(frozen=True, eq=False)
+class Shared:
+    """A handle from :meth:`Engine.share`: stands for an object placed on every worker."""
+
+    key: str
 
 
 @dataclass(frozen=True)
@@ -158,6 +168,9 @@ class Engine:
         self.workers = workers
         self._client: Any = None
         self._cluster: Any = None
+        # Shared handle key -> (the object, its future on the workers), so that it can be sent
+        # again when the workers that held it are gone
+        self._shared: dict[str, tuple[Any, Any]] = {}
 
     @property
     def distributed(self) -> bool:
@@ -183,6 +196,7 @@ class Engine:
         if self._cluster is not None:
             self._cluster.close()
         self._client = self._cluster = None
+        self._shared.clear()
 
     @property
     def client(self) -> Any:
@@ -203,12 +217,30 @@ class Engine:
     def share(self, obj: Any) -> Any:
         """*obj* placed on every worker once, for ``common=`` of several maps (in process: *obj*).
 
-        The returned handle stands for *obj* in ``common``; keep it while the maps run.
+        The returned handle (:class:`Shared`) stands for *obj* in ``common`` of this engine's maps.
+        The engine keeps *obj* while it is open, to send it again should every worker holding it die.
         """
         if not self.distributed:
             return obj
+        handle = Shared(uuid.uuid4().hex)
+        self._shared[handle.key] = (obj, self._scatter(obj))
+        return handle
+
+    def _scatter(self, obj: Any) -> Any:
         # a list of one, so that a dict or list is shipped whole rather than scattered item by item
         return self._require_client().scatter([obj], broadcast=True, hash=False)[0]
+
+    def _on_workers(self, handle: Shared) -> Any:
+        """The future of *handle*'s object, sent again if the workers that held it are gone."""
+        try:
+            obj, fut = self._shared[handle.key]
+        except KeyError:
+            raise AerofitError("Engine.map: a shared handle of another (or a closed) engine in common=") from None
+        if fut.status != "finished":  # lost: Dask does not recover scattered data
+            log.warning("the workers holding a shared argument died: sending it to the workers again")
+            fut = self._scatter(obj)
+            self._shared[handle.key] = (obj, fut)
+        return fut
 
     def map(self, func: Callable[..., R], items: Sequence[Any], keys: Iterable[str] | None = None,
             progress: Callable[[int], None] | None = None, *, common: Sequence[Any] = (),
@@ -240,60 +272,82 @@ class Engine:
     def _map_dask(self, func: Callable[..., R], items: Sequence[Any], keys: list[str],
                   progress: Callable[[int], None] | None, common: Sequence[Any],
                   chunk_size: int | None) -> list[R | TaskFailure]:
-        from dask.distributed import Future, as_completed
+        handles = [c if isinstance(c, Shared) else self.share(c) for c in common]
+        try:
+            return self._map_chunks(func, items, keys, progress, handles, chunk_size)
+        finally:  # what was shared for this map alone is released with it
+            for h, c in zip(handles, common, strict=True):
+                if h is not c:
+                    self._shared.pop(h.key, None)
+
+    def _map_chunks(self, func: Callable[..., R], items: Sequence[Any], keys: list[str],
+                    progress: Callable[[int], None] | None, handles: Sequence[Shared],
+                    chunk_size: int | None) -> list[R | TaskFailure]:
+        from dask.distributed import as_completed
+        from distributed.client import FutureCancelledError
 
         client = self._require_client()
-        shared = [c if isinstance(c, Future) else self.share(c) for c in common]
         cap = IN_FLIGHT_PER_THREAD * self.slots
         # task keys unique per call: Dask hands back the stored result of an earlier task with the
         # same key, so a second map over the same maneuvers would silently return the first's results
         batch = uuid.uuid4().hex[:12]
-        # (item indices, suspect).  When a task's worker dies for good (Dask's retries spent), every
-        # item of it becomes a suspect: rerun on its own with nothing else in flight, so that a
-        # death then is that item's, not that of a neighbour in its chunk or queued behind it
-        pending: deque[tuple[list[int], bool]] = deque()
+        # (item indices, suspect, times resent).  When a task's worker dies for good (Dask's retries
+        # spent), every item of it becomes a suspect: rerun on its own with nothing else in flight,
+        # so that a death then is that item's, not that of a neighbour in its chunk or queued behind
+        # it.  A task cancelled because its shared arguments were lost (the last worker holding them
+        # died) is sent again as it was, after them; cancelled more often than MAX_RESEND, its own
+        # worker is taken to have died with them, as above
+        pending: deque[tuple[list[int], bool, int]] = deque()
         start = 0
         for size in chunk_sizes(len(items), self.slots, chunk_size):
-            pending.append((list(range(start, start + size)), False))
+            pending.append((list(range(start, start + size)), False, 0))
             start += size
         results: list[Any] = [None] * len(items)
-        running: dict[str, tuple[list[int], bool]] = {}
+        running: dict[str, tuple[list[int], bool, int]] = {}
         ac = as_completed()
         counter = 0
 
         def refill() -> None:
             nonlocal counter
-            while pending and len(running) < cap and not any(sus for _, sus in running.values()):
-                idx, suspect = pending[0]
+            while pending and len(running) < cap and not any(sus for _, sus, _ in running.values()):
+                idx, suspect, resent = pending[0]
                 if suspect and running:
                     return
                 pending.popleft()
-                fut = client.submit(_run_chunk, func, [keys[i] for i in idx], [items[i] for i in idx], *shared,
+                fut = client.submit(_run_chunk, func, [keys[i] for i in idx], [items[i] for i in idx],
+                                    *[self._on_workers(h) for h in handles],
                                     key=f"aerofit-{batch}-{counter}", pure=False)
                 counter += 1
-                running[fut.key] = (idx, suspect)
+                running[fut.key] = (idx, suspect, resent)
                 ac.add(fut)
+
+        def fail(i: int, exc: Exception) -> None:
+            results[i] = TaskFailure(keys[i], "WorkerDied", f"worker failure: the worker process died each time it "
+                                                           f"ran this ({type(exc).__name__}: {exc})")
+            if progress:
+                progress(1)
 
         refill()
         for fut in ac:
-            idx, suspect = running.pop(fut.key)
+            idx, suspect, resent = running.pop(fut.key)
             try:
                 for i, r in zip(idx, fut.result(), strict=True):
                     results[i] = r
                 if progress:
                     progress(len(idx))
-            except Exception as exc:  # the worker died (repeatedly) running this task
-                if suspect:
-                    results[idx[0]] = TaskFailure(keys[idx[0]], type(exc).__name__, f"worker failure: {exc}")
-                    if progress:
-                        progress(1)
+            except Exception as exc:  # the worker died (repeatedly) running this task, or its arguments did
+                if isinstance(exc, FutureCancelledError) and resent < MAX_RESEND:
+                    pending.appendleft((idx, suspect, resent + 1))
+                elif suspect:
+                    fail(idx[0], exc)
                 else:
                     log.warning("a worker died running %s: rerunning %s alone", ", ".join(keys[i] for i in idx),
                                 "each" if len(idx) > 1 else "it")
-                    pending.extendleft(([i], True) for i in reversed(idx))
+                    pending.extendleft(([i], True, 0) for i in reversed(idx))
             fut.release()
             refill()
         return results
+
 
 def revision_of_run(db: Database, maneuver_id: str, run_id: str, stage: str) -> int | None:
     """The revision *run_id* has already stored for *maneuver_id* at *stage*, or ``None``.

@@ -1,6 +1,7 @@
 """Faults through the real pipeline (issue 9, robustness): ``aerofit run`` on a 2-worker local
-Dask cluster with one worker SIGKILLed in the middle of a stage's database write, and an
-in-process run interrupted in the middle of a stage and run again.
+Dask cluster with workers SIGKILLed in the middle of a stage's database writes (once for one
+maneuver, every time for another), and an in-process run interrupted in the middle of a stage
+and run again.
 
 Data: block B1 of the bundled reference campaign (9 maneuvers, seed 0), delivered as CSV with its
 mapping, aircraft and baseline (as ``aerofit campaign generate --no-import`` writes them), run
@@ -10,7 +11,8 @@ without faults; its revisions are checked against the stage functions applied di
 
 After a fault the database must pass SQLite's integrity and foreign-key checks and
 ``Database.verify()``, every maneuver must have exactly one revision per stage with the content
-of the undisturbed run, and a further run must reuse everything and store nothing.
+of the undisturbed run (the maneuver that kills every worker: none for that stage, and the run
+reports it by name), and a further run must reuse everything and store nothing.
 """
 
 from __future__ import annotations
@@ -19,8 +21,6 @@ import json
 import os
 import signal
 import sqlite3
-import threading
-import time
 import tomllib
 from collections.abc import Callable
 from pathlib import Path
@@ -35,7 +35,8 @@ from aerofit.store import database as database_module
 
 ROOT = Path(__file__).resolve().parents[2]
 STAGES = ["raw", "preprocess", "calibrate", "reconstruct"]
-VICTIM = "B1-05-aileron_3211"
+TRANSIENT = "B1-05-aileron_3211"  # the worker writing its reconstruct revision is killed, once
+POISONED = "B1-07-rudder_3211"  # every worker that writes its reconstruct revision is killed
 
 pytestmark = pytest.mark.skipif(not hasattr(signal, "SIGKILL"), reason="needs SIGKILL (POSIX)")
 
@@ -84,12 +85,14 @@ def reference(campaign: Path) -> dict[str, Any]:
     return {"contents": _contents(campaign.parent / "reference"), "failures": res.failures()}
 
 
-def _contents(path: Path) -> dict[str, list[str]]:
+def _contents(path: Path, missing: dict[str, str] | None = None) -> dict[str, list[str]]:
+    """Content hash of each maneuver's revisions; one per stage, but for the stage *missing* names."""
     with Database.open(path) as db:
         out = {}
         for mid in db.ids():
             revs = db.revisions(mid)
-            assert [r.stage for r in revs] == STAGES, (mid, [r.stage for r in revs])  # one revision per stage
+            expected = [st for st in STAGES if st != (missing or {}).get(mid)]
+            assert [r.stage for r in revs] == expected, (mid, [r.stage for r in revs])  # one revision per stage
             out[mid] = [r.data_sha256 for r in revs]
         return out
 
@@ -188,15 +191,9 @@ def test_an_interrupted_run_resumes_its_unfinished_stage_without_storing_twice(
 
 
 # --------------------------------------------------------------------------- on Dask
-def _arm_worker(marker: str) -> int:
-    """On a worker: pause inside the transaction of VICTIM's reconstruct revision, having written
-    this process's pid to *marker*, until killed."""
-
-    def pause() -> None:
-        if not Path(marker).exists():
-            Path(marker).write_text(str(os.getpid()))
-            time.sleep(60)  # killed long before
-
+def _arm_worker(log: str) -> None:
+    """In this worker: SIGKILL it inside the catalog transaction of TRANSIENT's reconstruct revision
+    (the first time only) and of POISONED's (every time), having noted the victim and pid in *log*."""
     original = Database.add_derived
     current = {"write": ("", "")}
 
@@ -206,61 +203,71 @@ def _arm_worker(marker: str) -> int:
         return original(self, maneuver_id, timehistory, parent_revision, run_id, stage)
 
     def hook(point: str) -> None:
-        if point == "in_transaction" and current["write"] == (VICTIM, "reconstruct"):
-            pause()
+        mid, stage = current["write"]
+        if point != "in_transaction" or stage != "reconstruct":
+            return
+        if mid == POISONED or (mid == TRANSIENT and TRANSIENT not in Path(log).read_text()):
+            with open(log, "a") as f:
+                f.write(f"{mid} {os.getpid()}\n")
+            os.kill(os.getpid(), signal.SIGKILL)
 
     Database.add_derived = add_derived  # type: ignore[method-assign]
     database_module._crash_hook = hook
-    return os.getpid()
 
 
-def test_aerofit_run_on_dask_with_a_worker_killed_mid_stage(campaign: Path, reference: dict[str, Any]) -> None:
+def test_aerofit_run_on_dask_with_workers_killed_mid_stage(campaign: Path, reference: dict[str, Any]) -> None:
     distributed = pytest.importorskip("dask.distributed", reason="the Dask engine needs the optional dask extra")
+    import dask
+    from distributed.diagnostics.plugin import WorkerPlugin
+
     from aerofit.cli import main
+
+    class Saboteur(WorkerPlugin):  # set up on every worker, on those the nanny restarts too
+        def __init__(self, log: str) -> None:
+            self.log = log
+
+        def setup(self, worker: Any) -> None:
+            _arm_worker(self.log)
 
     root = campaign.parent
     db_path = root / "dask"
-    marker = root / "victim.pid"
-    killed: list[int] = []
-    finished = threading.Event()
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                                  host="127.0.0.1") as cluster, distributed.Client(cluster) as client:
-        pids = set(client.run(_arm_worker, str(marker)).values())
-        assert len(pids) == 2
-
-        def kill_when_paused() -> None:
-            while not (marker.exists() and marker.read_text()):
-                if finished.is_set():
-                    return
-                time.sleep(0.01)
-            pid = int(marker.read_text())
-            assert pid in pids  # a worker of this cluster, not this process
-            os.kill(pid, signal.SIGKILL)
-            killed.append(pid)
-
-        killer = threading.Thread(target=kill_when_paused)
-        killer.start()
-        out = root / "dask.json"
-        try:
-            rc = main(["--db", str(db_path), "-q", "run", str(campaign), "--out", str(root / "dask-out"),
-                       "--scheduler", cluster.scheduler_address, "--stop-after", "reconstruct", "--json", str(out)])
-        finally:
-            finished.set()
-            killer.join()
-        assert killed, "the victim's write never paused"
-        assert killed[0] not in set(client.run(os.getpid).values())  # it was really gone
+    log = root / "kills.log"
+    log.write_text("")
+    out = root / "dask.json"
+    # Dask gives up on a task at the first worker death (default: the fourth), and the engine takes
+    # over (reruns, then the items alone): the poisoned maneuver kills a few workers, not a dozen,
+    # before it is reported.  Dask's own reruns: tests/parallel/test_worker_killed.py
+    with dask.config.set({"distributed.scheduler.allowed-failures": 1}), \
+            distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                                     host="127.0.0.1") as cluster, distributed.Client(cluster) as client:
+        client.register_plugin(Saboteur(str(log)))
+        rc = main(["--db", str(db_path), "-q", "run", str(campaign), "--out", str(root / "dask-out"),
+                   "--scheduler", cluster.scheduler_address, "--stop-after", "reconstruct", "--json", str(out)])
     assert rc == 0
+    kills = [line.split() for line in log.read_text().splitlines()]
+    assert [m for m, _ in kills].count(TRANSIENT) == 1 and [m for m, _ in kills].count(POISONED) >= 2, kills
+    assert str(os.getpid()) not in {pid for _, pid in kills}  # workers died, not this process
     result = json.loads(out.read_text())
     assert [s["stage"] for s in result["stages"]] == ["ingest", *STAGES[1:]]
-    # the lost chunk was rerun on a live worker: nothing failed that did not fail in process
-    assert result["failures"] == reference["failures"]
+    # TRANSIENT's lost work was rerun on a live worker and is not reported; POISONED is, by name,
+    # and the run went on with the rest
+    failures = dict(result["failures"])
+    (why,) = failures.pop("reconstruct").items()
+    assert failures == reference["failures"]
+    assert why[0] == POISONED and "WorkerDied: worker failure: the worker process died each time" in why[1], why
     assert_consistent(db_path)
-    assert _contents(db_path) == reference["contents"]  # one revision per stage, the in-process content
+    got = _contents(db_path, missing={POISONED: "reconstruct"})  # one revision per stage, none twice
+    want = dict(reference["contents"])
+    want[POISONED] = want[POISONED][:3]
+    assert got == want  # the content of the undisturbed in-process run
     with Database.open(db_path) as db:
-        (orphan,) = db.orphans()  # the killed write's file, placed before its transaction
-        assert orphan.relative_to(db_path).parts[:2] == ("data", VICTIM)
-        assert db.gc(min_age_s=0.0) == [orphan]
-    # run again (in process): every stage is reused, nothing is stored
+        # each killed write leaves the file it placed before its transaction, named by no row
+        orphans = db.orphans()
+        assert sorted(o.relative_to(db_path).parts[1] for o in orphans) == sorted(m for m, _ in kills)
+        assert sorted(db.gc(min_age_s=0.0)) == sorted(orphans) and db.orphans() == []
+    # run again (in process): every stage is reused and nothing is stored.  The failed maneuver
+    # is not retried by itself (it killed every worker it ran on; in process it would take the
+    # run with it): `--recompute reconstruct` does that once its cause is fixed
     before = _stored(db_path)
     assert main(["--db", str(db_path), "-q", "run", str(campaign), "--out", str(root / "dask-out"),
                  "--stop-after", "reconstruct", "--json", str(out)]) == 0
