@@ -65,7 +65,11 @@ def score(root: Path, blocks: list[str] | None) -> dict[str, Any]:
 
     sens = json.loads((root / "truth" / "sensors.json").read_text())
     winds = json.loads((root / "truth" / "winds.json").read_text())
-    options = CompatibilityOptions(estimate=ESTIMATE, time_skew=TIME_SKEW, input_noise_draws=30)
+    from aerofit.pipeline import DEMO_CALIBRATION
+
+    # the pipeline's own calibration settings (wind splines, instrumented vanes)
+    options = CompatibilityOptions.from_dict(DEMO_CALIBRATION)
+    assert set(ESTIMATE) <= set(options.estimate) and set(options.time_skew) == set(TIME_SKEW), "scored set changed"
     out: dict[str, Any] = {"blocks": {}, "failures": []}
     with Database.open(root / "db") as db:
         ac = db.aircraft()

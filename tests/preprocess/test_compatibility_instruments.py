@@ -10,8 +10,8 @@ against.  The elevator is an open-loop input, independent of the gust: it and it
 copies are valid instruments, and the vane residual projected onto their span carries the
 elevator-driven motion, not the gust.  Measured with seed 5: the ordinary fit gives k_alpha
 0.100 and b_alpha 0.0070 for a true 0.06 and 0.01 (14 and 12 conventional standard errors
-off); the instrumented fit 0.054, 0.0106 and tau 0.0632 s for 0.06 s, each within 2.1 of its
-conventional standard errors.  Without the gust both fits recover every error.
+off); the instrumented fit (default memory 1.5 s, step 0.25 s) 0.052, 0.0107 and tau 0.0621 s
+for 0.06 s, each within 2.6 of its conventional standard errors.  Without the gust both fits recover every error.
 """
 
 from __future__ import annotations

@@ -238,8 +238,10 @@ class CompatibilityOptions:
     wind_scale_length: float | None = None
     instrumented: tuple[str, ...] = ()
     instruments: tuple[str, ...] = ()
-    instrument_memory: float = 3.0
-    instrument_step: float = 0.1
+    # about the short-period settling time; on the reference campaign (7 blocks) 1.5 s / 0.25 s
+    # gave k_alpha errors of rms 0.010 and tau_alpha 0.011 s, 3 s / 0.1 s 0.017 and 0.013 s
+    instrument_memory: float = 1.5
+    instrument_step: float = 0.25
 
     def __post_init__(self) -> None:
         for w in self.wind_variation:
