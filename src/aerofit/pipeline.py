@@ -587,10 +587,13 @@ class Pipeline:
         return self._stage("preprocess", fp, body, resumable=True)
 
     def calibrate(self, engine: Engine) -> StageRecord:
-        from .preprocess import Calibration, apply_calibration
+        from .preprocess import Calibration, CompatibilityOptions, apply_calibration
 
         ids = self._ids_with(("preprocess",))
-        fp = _fingerprint("calibrate", self._data_state(ids, ("preprocess",)), dict(self.spec.calibration))
+        # the options as the calibration resolves them, defaults included: a changed default
+        # must not reuse a calibration made with the old one
+        resolved = CompatibilityOptions.from_dict(self.spec.calibration).to_dict()
+        fp = _fingerprint("calibrate", self._data_state(ids, ("preprocess",)), resolved)
 
         def body(run_id: str) -> dict[str, Any]:
             metas = self._load_meta()
