@@ -10,7 +10,7 @@ against.  The elevator is an open-loop input, independent of the gust: it and it
 copies are valid instruments, and the vane residual projected onto their span carries the
 elevator-driven motion, not the gust.  Measured with seed 5: the ordinary fit gives k_alpha
 0.100 and b_alpha 0.0070 for a true 0.06 and 0.01 (14 and 12 conventional standard errors
-off); the instrumented fit (default memory 1.5 s, step 0.25 s) 0.052, 0.0107 and tau 0.0621 s
+off); the instrumented fit (memory 1.5 s, step 0.25 s, no slow part) 0.052, 0.0107 and tau 0.0621 s
 for 0.06 s, each within 2.6 of its conventional standard errors.  Without the gust both fits recover every error.
 """
 
@@ -75,8 +75,10 @@ def _fit():  # type: ignore[no-untyped-def]
     estimate = ("k_alpha", "b_alpha", "k_beta", "b_beta", "b_V", "b_ax", "b_ay", "b_az", "b_p", "b_q", "b_r", "w_n", "w_e")
     base = dict(input_noise_draws=20, estimate=estimate, time_skew=("alpha_vane",))
     ols = calibrate(pre, ac, CompatibilityOptions(**base), block="B1")  # type: ignore[arg-type]
-    iv = calibrate(pre, ac, CompatibilityOptions(**base, instrumented=("alpha_vane",), instruments=("de",)),  # type: ignore[arg-type]
-                   block="B1")
+    # this gust is slow (periods 5-10 s), so the slow B-spline part of the instruments' span,
+    # meant for the content the wind splines model, is left out here
+    iv = calibrate(pre, ac, CompatibilityOptions(**base, instrumented=("alpha_vane",), instruments=("de",),  # type: ignore[arg-type]
+                                                 instrument_slow_spacing=None), block="B1")
     return ac, pre, ols, iv
 
 
@@ -123,3 +125,26 @@ def test_missing_instrument_samples_are_interpolated_and_noted(fits) -> None:  #
     dead = [pre[0], pre[1].with_channels({"de": Channel(np.full(de.size, np.nan), "rad", dropouts=np.ones(de.size, bool))})]
     with pytest.raises(DataError, match="LON: instrument channel 'de' has no valid samples"):
         calibrate(dead, ac, opt, block="B1")
+
+
+def test_instrument_basis_spans_delayed_controls_and_slow_splines() -> None:
+    """Analytic: the span holds a constant, each control delayed by 0..memory in steps, and the
+    slow cubic B-splines; it is orthonormal; a control held still adds nothing."""
+    from aerofit.preprocess.compatibility import instrument_basis, wind_spline
+    from aerofit.store.records import TimeHistory
+
+    t = np.arange(0.0, 20.0, 0.02)
+    de = np.where((t > 3.0) & (t < 4.0), 0.05, 0.0) - np.where((t > 4.0) & (t < 5.0), 0.05, 0.0)
+    th = TimeHistory(t, {"de": Channel(de, "rad"), "dr": Channel(np.full(t.size, 0.01), "rad")}, name="M")
+    opt = CompatibilityOptions(instrumented=("alpha_vane",), instruments=("de", "dr"), instrument_memory=1.0,
+                               instrument_step=0.5, instrument_slow_spacing=4.0)
+    Q = instrument_basis(th, "M", opt, [])
+    np.testing.assert_allclose(Q.T @ Q, np.eye(Q.shape[1]), atol=1e-10)
+    slow = wind_spline(t, 4.0)[1]
+    # 1 constant + 3 delays of de (0, 0.5, 1 s; dr held still adds none) + the spline columns,
+    # less the one direction the splines share with the constant (they sum to 1)
+    assert Q.shape[1] == 1 + 3 + slow.shape[1] - 1
+    for x in (np.ones(t.size), np.interp(t - 0.5, t, de, left=0.0), slow @ np.linspace(-1.0, 1.0, slow.shape[1])):
+        np.testing.assert_allclose(Q @ (Q.T @ x), x, atol=1e-9)
+    outside = np.interp(t - 0.25, t, de, left=0.0)  # a delay between the steps is not in the span
+    assert np.linalg.norm(Q @ (Q.T @ outside) - outside) > 0.05 * np.linalg.norm(outside)

@@ -215,7 +215,11 @@ class CompatibilityOptions:
     instrumented : outputs fitted by instrumental variables (module docstring: turbulence), e.g.
         ``("alpha_vane",)``: their residuals are projected, per maneuver, onto the span of the
         *instruments*, measured control channels (``("de",)``) each delayed by 0 …
-        ``instrument_memory`` [s] in steps of ``instrument_step`` [s], and a constant.
+        ``instrument_memory`` [s] in steps of ``instrument_step`` [s], a constant, and cubic
+        B-splines in time with knots every ``instrument_slow_spacing`` [s] (None: none): the slow
+        content of the residual, below the short-period band, stays in the fit (it is what ties
+        the wind splines and the vane biases; without it b_beta came out 5-9 σ off on the
+        reference campaign).
     """
 
     estimate: tuple[str, ...] = DEFAULT_ESTIMATE
@@ -242,15 +246,16 @@ class CompatibilityOptions:
     # gave k_alpha errors of rms 0.010 and tau_alpha 0.011 s, 3 s / 0.1 s 0.017 and 0.013 s
     instrument_memory: float = 1.5
     instrument_step: float = 0.25
+    instrument_slow_spacing: float | None = 3.0
 
     def __post_init__(self) -> None:
         for w in self.wind_variation:
             if w not in _WIND:
                 raise SchemaError(f"unknown wind_variation component {w!r}{suggest(w, _WIND)}; allowed: {list(_WIND)}")
         for k in ("wind_knot_spacing", "wind_variation_sigma", "wind_scale_length", "instrument_memory",
-                  "instrument_step"):
+                  "instrument_step", "instrument_slow_spacing"):
             v = getattr(self, k)
-            if v is None and k == "wind_scale_length":
+            if v is None and k in ("wind_scale_length", "instrument_slow_spacing"):
                 continue
             if not (np.isfinite(v) and v > 0):
                 raise SchemaError(f"compatibility option {k} must be a positive number, got {v!r}")
@@ -508,8 +513,9 @@ def _prepare(data: Maneuver | TimeHistory, aircraft: Aircraft, opt: Compatibilit
 def instrument_basis(th: TimeHistory, mid: str, opt: CompatibilityOptions, notes: list[str]) -> np.ndarray:
     """Orthonormal basis (n, r) of the span of a constant and each instrument channel delayed by
     0, step, … memory seconds (the first value held before the record starts): the linear
-    responses to the controls over that memory.  Columns that add less than 1e-8 of the largest
-    singular value (a control held still) are left out."""
+    responses to the controls over that memory; and the slow cubic B-splines of option
+    ``instrument_slow_spacing``.  Columns that add less than 1e-8 of the largest singular value
+    (a control held still) are left out."""
     th.require(list(opt.instruments), needed_by="instrumental-variable data compatibility (option instruments)")
     lags = np.unique(np.round(np.arange(0.0, opt.instrument_memory + 1e-9, opt.instrument_step) / th.dt).astype(int))
     cols = [np.ones(th.n)]
@@ -525,6 +531,8 @@ def instrument_basis(th: TimeHistory, mid: str, opt: CompatibilityOptions, notes
         u = u - u[0]
         for lag in lags:
             cols.append(np.concatenate([np.zeros(min(lag, th.n)), u[:max(th.n - lag, 0)]]))
+    if opt.instrument_slow_spacing is not None and th.n >= 8:
+        cols += list(wind_spline(np.asarray(th.t, dtype=float), opt.instrument_slow_spacing)[1].T)
     Z = np.column_stack(cols)
     Z = Z / np.maximum(np.linalg.norm(Z, axis=0), 1e-300)
     U, sv, _ = np.linalg.svd(Z, full_matrices=False)
