@@ -271,7 +271,7 @@ def main() -> None:
                 ids = estimation_ids(db, g, holdout)
                 if not ids:
                     continue
-                ms = [db.maneuver(i) for i in ids]
+                ms = [db.maneuver(i, "reconstruct") for i in ids]  # not the newest: a re-run calibration adds revisions
                 data[g] = group_data(db, current, g, coefs, aircraft=ac, maneuvers=ms)
                 tdata[g] = {c: truth_data(truth_dir, ms, current, c, b, cbar) for c in coefs}
             wf = fit_groups(current, data, base_group=base, coefficients=list(coefs), estimator=est)

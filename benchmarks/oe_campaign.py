@@ -85,7 +85,7 @@ def main() -> None:
         ac = db.aircraft()
         recs = [r for r in db.list_maneuvers() if r.meta.maneuver_type in args.types
                 and (args.blocks is None or r.meta.block in args.blocks)]
-        mans = [db.maneuver(r.id) for r in sorted(recs, key=lambda r: r.id)]
+        mans = [db.maneuver(r.id, "reconstruct") for r in sorted(recs, key=lambda r: r.id)]
     b, cbar = ac.geometry.b, ac.geometry.cbar
     terms = INCREMENTS[:3] if args.start in ("truth", "truth+baseline-cn") else INCREMENTS + (EXTRA if args.extra else [])
     incs = [Increment.new_term(n, c, r) for n, c, r in terms]
