@@ -65,7 +65,7 @@ def score(root: Path, blocks: list[str] | None) -> dict[str, Any]:
 
     sens = json.loads((root / "truth" / "sensors.json").read_text())
     winds = json.loads((root / "truth" / "winds.json").read_text())
-    from aerofit.pipeline import DEMO_CALIBRATION
+    from aerofit.pipeline import DEMO_CALIBRATION, _inertial_gaps
 
     # the pipeline's own calibration settings (wind splines, instrumented vanes)
     options = CompatibilityOptions.from_dict(DEMO_CALIBRATION)
@@ -82,9 +82,12 @@ def score(root: Path, blocks: list[str] | None) -> dict[str, Any]:
             ids = by_block[blk]
             t0 = time.perf_counter()
             pre = {i: preprocess(db.maneuver(i, "raw"), ac).data for i in ids}
+            # as the pipeline does: a maneuver with an unrepaired inertial gap is left out of
+            # its block's fit (the kinematic integration needs complete data)
+            fitted = [i for i in ids if not _inertial_gaps(pre[i])]
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)
-                cal = calibrate([pre[i] for i in ids], ac, options, block=blk)
+                cal = calibrate([pre[i] for i in fitted], ac, options, block=blk)
             rec: dict[str, Any] = {"maneuvers": ids, "success": cal.success, "message": cal.message,
                                    "seconds_calibrate": time.perf_counter() - t0, "parameters": {}, "theil": {}}
             if not cal.success:
