@@ -57,6 +57,9 @@ ch. 8): each maneuver's residual of such an output is projected onto the span of
 rests on the control-driven motion alone; the projected residual's Jacobian rows are the
 projected ones, the noise levels, fit statistics and the coloured-residual covariance
 (``(PS)ᵀR(PS)``, ``R`` from the unprojected residual) use the residual before projection.
+Slow cubic B-splines (``instrument_slow_spacing``) are part of the span: the residual's slow
+content is what ties the wind splines and the vane biases (in a banked turn the α vane sees
+the horizontal wind), and the wind splines already deal with slow gusts.
 A closed-loop input (a pilot correcting the gust) is not a valid instrument.
 
 Standard errors are Cramér–Rao bounds from the weighted Jacobian, by default corrected for
@@ -242,8 +245,8 @@ class CompatibilityOptions:
     wind_scale_length: float | None = None
     instrumented: tuple[str, ...] = ()
     instruments: tuple[str, ...] = ()
-    # about the short-period settling time; on the reference campaign (7 blocks) 1.5 s / 0.25 s
-    # gave k_alpha errors of rms 0.010 and tau_alpha 0.011 s, 3 s / 0.1 s 0.017 and 0.013 s
+    # about the short-period settling time; of 1-4 s memories and 0.1-0.5 s steps tried on the
+    # reference campaign, 1.5 s / 0.25 s gave the smallest k_alpha and tau_alpha errors
     instrument_memory: float = 1.5
     instrument_step: float = 0.25
     instrument_slow_spacing: float | None = 3.0
