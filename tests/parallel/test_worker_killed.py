@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import os
 import signal
-import sqlite3
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -70,7 +70,8 @@ def _store_smoothed(mid: str, db_path: str, run_id: str, marker: str) -> int:
     return db.add_derived(mid, _smooth(db.maneuver(mid, "raw").data), "raw", run_id, "preprocess")
 
 
-def test_a_worker_killed_mid_write_leaves_the_database_consistent_and_the_map_completes(tmp_path: Path) -> None:
+def test_a_worker_killed_mid_write_leaves_the_database_consistent_and_the_map_completes(
+        tmp_path: Path, assert_database_consistent: Callable[[Path], None]) -> None:
     path = tmp_path / "db"
     ids = [f"m{i:02d}" for i in range(N)]
     with Database.init(path) as db:
@@ -105,14 +106,8 @@ def test_a_worker_killed_mid_write_leaves_the_database_consistent_and_the_map_co
         assert again == got
         assert killed[0] not in set(eng.client.run(os.getpid).values())  # it was really gone
 
-    con = sqlite3.connect(path / "catalog.sqlite")
-    try:
-        assert con.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
-        assert con.execute("PRAGMA foreign_key_check").fetchall() == []
-    finally:
-        con.close()
+    assert_database_consistent(path)  # integrity, foreign keys, every revision's file and hash
     with Database.open(path) as db:
-        assert db.verify() == []  # every listed revision has its file, and the file its hash
         for i, mid in enumerate(ids):
             revs = db.revisions(mid)
             ours = [r for r in revs if r.run_id == run]

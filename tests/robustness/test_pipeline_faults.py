@@ -97,17 +97,6 @@ def _contents(path: Path, missing: dict[str, str] | None = None) -> dict[str, li
         return out
 
 
-def assert_consistent(path: Path) -> None:
-    con = sqlite3.connect(path / "catalog.sqlite")
-    try:
-        assert con.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
-        assert con.execute("PRAGMA foreign_key_check").fetchall() == []
-    finally:
-        con.close()
-    with Database.open(path) as db:
-        assert db.verify() == []  # every revision has its file, every file its hash
-
-
 def _stored(path: Path) -> dict[str, Any]:
     """What the stages stored: catalog rows of revisions, results and calibrations, and the data files."""
     con = sqlite3.connect(f"file:{path / 'catalog.sqlite'}?mode=ro", uri=True)
@@ -160,7 +149,7 @@ def test_reference_revisions_are_the_stage_functions_applied_directly(campaign: 
 
 
 def test_an_interrupted_run_resumes_its_unfinished_stage_without_storing_twice(
-        campaign: Path, reference: dict[str, Any]) -> None:
+        campaign: Path, reference: dict[str, Any], assert_database_consistent: Callable[[Path], None]) -> None:
     root = campaign.parent
     spec = CampaignSpec.from_toml(campaign)
 
@@ -178,12 +167,12 @@ def test_an_interrupted_run_resumes_its_unfinished_stage_without_storing_twice(
         assert run.status == "failed"
         done = [m for m in db.ids() if any(r.stage == "reconstruct" for r in db.revisions(m))]
         assert len(done) == 3
-    assert_consistent(root / "interrupted")
+    assert_database_consistent(root / "interrupted")
     res = run_pipeline(spec, _options(root, "interrupted"))
     rec = res.stage("reconstruct")
     assert not rec.reused and rec.run_id == run.id  # the unfinished run taken up again, not a new one
     assert [s.reused for s in res.stages] == [True, True, True, False]
-    assert_consistent(root / "interrupted")
+    assert_database_consistent(root / "interrupted")
     assert _contents(root / "interrupted") == reference["contents"]
     with Database.open(root / "interrupted") as db:
         assert [r.status for r in db.runs("reconstruct")] == ["ok"]
@@ -215,7 +204,8 @@ def _arm_worker(log: str) -> None:
     database_module._crash_hook = hook
 
 
-def test_aerofit_run_on_dask_with_workers_killed_mid_stage(campaign: Path, reference: dict[str, Any]) -> None:
+def test_aerofit_run_on_dask_with_workers_killed_mid_stage(campaign: Path, reference: dict[str, Any],
+                                                          assert_database_consistent: Callable[[Path], None]) -> None:
     distributed = pytest.importorskip("dask.distributed", reason="the Dask engine needs the optional dask extra")
     import dask
     from distributed.diagnostics.plugin import WorkerPlugin
@@ -255,7 +245,7 @@ def test_aerofit_run_on_dask_with_workers_killed_mid_stage(campaign: Path, refer
     (why,) = failures.pop("reconstruct").items()
     assert failures == reference["failures"]
     assert why[0] == POISONED and "WorkerDied: worker failure: the worker process died each time" in why[1], why
-    assert_consistent(db_path)
+    assert_database_consistent(db_path)
     got = _contents(db_path, missing={POISONED: "reconstruct"})  # one revision per stage, none twice
     want = dict(reference["contents"])
     want[POISONED] = want[POISONED][:3]
@@ -273,4 +263,4 @@ def test_aerofit_run_on_dask_with_workers_killed_mid_stage(campaign: Path, refer
                  "--stop-after", "reconstruct", "--json", str(out)]) == 0
     assert all(s["reused"] for s in json.loads(out.read_text())["stages"])
     assert _stored(db_path) == before
-    assert_consistent(db_path)
+    assert_database_consistent(db_path)
