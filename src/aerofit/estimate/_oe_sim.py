@@ -360,7 +360,8 @@ class AerofitSimProblem:
                       x0_list: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, tuple[str, ...], np.ndarray]:
         from ..sim import OUTPUT_NAMES
         from ..sim._layout import N_IN, N_OUT, N_STATE, REASONS
-        from ._oe_kernel import N_OV, OVERRIDE_NAMES, apply_override, run_batch_override
+        from ..sim.simulate import kernel_array, run_kernel
+        from ._oe_kernel import N_OV, OVERRIDE_NAMES, apply_override
 
         sm = self.sim_model
         M = len(sets)
@@ -407,9 +408,11 @@ class AerofitSimProblem:
         outputs = np.empty((B, n_max, N_OUT))
         status = np.zeros(B, dtype=np.int64)
         fail_k = np.zeros(B, dtype=np.int64)
-        run_batch_override(np.ascontiguousarray(X0), np.ascontiguousarray(U), np.ascontiguousarray(OV), self._ov_mask,
-                           nsamp, dts, np.ascontiguousarray(idx2), self.substeps, np.ascontiguousarray(thetas),
-                           np.ascontiguousarray(act), sm.ca, ac, tn1, tm, ta, tt, states, outputs, status, fail_k)
+        # the simulator's batch kernel, every array as simulate() passes it: one compiled signature
+        K = kernel_array
+        run_kernel((K(X0), K(U), K(OV), K(self._ov_mask, np.bool_), K(nsamp, np.int64), K(dts), K(idx2, np.int64),
+                    int(self.substeps), K(thetas), K(act, np.bool_), sm.ca, K(ac), K(tn1), K(tm), K(ta), K(tt), states,
+                    outputs, status, fail_k))
         at = np.full(B, np.nan)
         for b in range(B):
             n = nsamp[idx2[b]]

@@ -1,4 +1,4 @@
-"""Compiled fixed-step RK4 over one trajectory and over a batch (numba ``prange``).
+"""Compiled fixed-step RK4 over a batch of trajectories (one compiled copy, see :func:`run_core`).
 
 Inputs are sampled on a uniform grid (the data rate) and interpolated linearly at every RK4
 stage time: within data interval k a stage at fraction f uses u = U[k] + f (U[k+1] - U[k]) and
@@ -12,7 +12,7 @@ import math
 from typing import Any
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ._aero import prepare_theta
 from ._layout import (
@@ -34,6 +34,7 @@ from ._layout import (
     ST_V,
 )
 from ._nrt import borrow
+from ._override import N_OV, apply_override, interp_override
 from .eom import derivative
 from .sensors import sensor_outputs
 
@@ -81,17 +82,28 @@ def check_state(x, aux, ac):  # type: ignore[no-untyped-def]
 
 
 @njit(**_JIT)
-def run_one(x0, U, n, dt, nsub, theta, active, ca, ac, g_n1, g_mach, g_alt, table, states, outputs):  # type: ignore[no-untyped-def]
+def run_core(x0, U, OV, mask, n, dt, nsub, plan, active, ca, ac, g_n1, g_mach, g_alt, table, states, outputs, deriv):  # type: ignore[no-untyped-def]
     """Integrate one trajectory over *n* samples; returns (status, index of the failing sample).
 
-    One call site for the (inlined) derivative: stage 0 of the first sub-step at sample k is
-    also the output evaluation at t_k.
+    The one compiled copy of the RK4 loop and the (inlined, large) right-hand side: the
+    trajectory kernels, the state-override kernel of output error and the single derivative
+    evaluation of trim and of independent integrators all run through it, because numba
+    compiles an inlined function once per caller and every copy of the derivative costs about
+    a minute of compiling on a fresh install.  One call site for the derivative: stage 0 of
+    the first sub-step at sample k is also the output evaluation at t_k.
+
+    *plan* is :func:`prepare_theta`'s.  State override (:mod:`aerofit.sim._override`): where any
+    entry of *mask* is set, the masked quantities of ``OV`` (n, N_OV) are written into the state
+    at every step start and every RK4 stage; otherwise ``OV`` is not read.  A non-empty *deriv*
+    (N_STATE + N_AUX) asks for the derivative at sample 0 only (*n* = 1, ``U`` two rows: the
+    inputs at 0 and one data interval later): state derivative and auxiliaries go to *deriv*,
+    the sensor outputs to ``outputs[0]``, and the envelope is not checked.
     """
     # All scratch lives in one array, and the hot loop uses reference-count-free views of it
     # (see _nrt.py).  A borrowed view does not keep its data alive, so ``work`` is used again
     # after the loop (single exit, no early return): numba frees a local array after its last
     # use, and freed scratch would be handed to the next allocation inside the aero model.
-    work = np.empty(6 * N_STATE + 4 * N_IN + N_AUX + N_VAR + 6)
+    work = np.empty(6 * N_STATE + 4 * N_IN + N_AUX + N_VAR + 6 + N_OV)
     work[:N_STATE] = x0
     o = 0
     x = borrow(work[o:o + N_STATE])
@@ -113,14 +125,17 @@ def run_one(x0, U, n, dt, nsub, theta, active, ca, ac, g_n1, g_mach, g_alt, tabl
     var = borrow(work[o:o + N_VAR])
     o += N_VAR
     coef = borrow(work[o:o + 6])
-    # the model's parameters in the form its evaluation wants (the plan of a term model), made
-    # once per trajectory and kept alive like ``work``
-    thp = prepare_theta(theta, active, ca)
-    plan = borrow(thp)
+    o += 6
+    ov = borrow(work[o:o + N_OV])
     # the arguments are kept alive by the caller
-    U, active, ca, ac = borrow(U), borrow(active), borrow(ca), borrow(ac)
+    plan = borrow(plan)
+    U, OV, mask, active, ca, ac = borrow(U), borrow(OV), borrow(mask), borrow(active), borrow(ca), borrow(ac)
     g_n1, g_mach, g_alt, table = borrow(g_n1), borrow(g_mach), borrow(g_alt), borrow(table)
-    states, outputs = borrow(states), borrow(outputs)
+    states, outputs, deriv = borrow(states), borrow(outputs), borrow(deriv)
+    override = False
+    for j in range(mask.shape[0]):
+        override = override or mask[j]
+    only_derivative = deriv.shape[0] > 0
     h = dt / nsub
     fs = 1.0 / nsub
     status = ST_OK
@@ -128,7 +143,7 @@ def run_one(x0, U, n, dt, nsub, theta, active, ca, ac, g_n1, g_mach, g_alt, tabl
     nin = U.shape[1]
     for k in range(n):
         # this data interval's inputs (as interp_inputs): u = ua + f du, rates du / dt
-        k0 = k if k < n - 1 else n - 2
+        k0 = k if k < n - 1 else max(n - 2, 0)
         for j in range(nin):
             a = U[k0, j]
             d = U[k0 + 1, j] - a
@@ -139,28 +154,42 @@ def run_one(x0, U, n, dt, nsub, theta, active, ca, ac, g_n1, g_mach, g_alt, tabl
             for st in range(4):
                 if st == 0:
                     f = s * fs
-                    for i in range(N_STATE):
-                        xt[i] = x[i]
-                elif st == 1:
-                    f = (s + 0.5) * fs
-                    for i in range(N_STATE):
-                        xt[i] = x[i] + 0.5 * h * K[0, i]
-                elif st == 2:
-                    f = (s + 0.5) * fs
-                    for i in range(N_STATE):
-                        xt[i] = x[i] + 0.5 * h * K[1, i]
-                else:
+                elif st == 3:
                     f = (s + 1.0) * fs
-                    for i in range(N_STATE):
-                        xt[i] = x[i] + h * K[2, i]
-                if k >= n - 1:
+                else:
+                    f = (s + 0.5) * fs
+                if k >= n - 1 and n > 1:
                     f = 1.0
                 if st != 2:  # stage 2 has stage 1's time
                     for j in range(nin):
                         u[j] = ua[j] + f * du[j]
+                    if override:
+                        interp_override(OV, k, f, n, ov)
+                if st == 0:
+                    if override:  # the state itself carries the override at each (sub)step start
+                        apply_override(x, u, ov, mask)
+                    for i in range(N_STATE):
+                        xt[i] = x[i]
+                elif st == 1:
+                    for i in range(N_STATE):
+                        xt[i] = x[i] + 0.5 * h * K[0, i]
+                elif st == 2:
+                    for i in range(N_STATE):
+                        xt[i] = x[i] + 0.5 * h * K[1, i]
+                else:
+                    for i in range(N_STATE):
+                        xt[i] = x[i] + h * K[2, i]
+                if override and st != 0:
+                    apply_override(xt, u, ov, mask)
                 derivative(xt, u, ud, plan, active, ca, ac, g_n1, g_mach, g_alt, table, K[st], aux, var, coef)
                 if st == 0 and s == 0:
-                    status = check_state(x, aux, ac)
+                    if only_derivative:
+                        for i in range(N_STATE):
+                            deriv[i] = K[0, i]
+                        for i in range(N_AUX):
+                            deriv[N_STATE + i] = aux[i]
+                    else:
+                        status = check_state(x, aux, ac)
                     if status != ST_OK:
                         fail = k
                         break
@@ -181,29 +210,44 @@ def run_one(x0, U, n, dt, nsub, theta, active, ca, ac, g_n1, g_mach, g_alt, tabl
                 states[kk, i] = np.nan
             for i in range(N_OUT):
                 outputs[kk, i] = np.nan
-    work[0] += 0.0 * (thp[0].size + thp[1].size)  # keeps ``work`` and ``thp`` alive until here (see above)
+    work[0] += 0.0  # keeps ``work`` alive until here (see above)
     return status, fail
 
 
-@njit(parallel=True, **_JIT)
-def run_batch(X0, U, nsamp, dt, which, nsub, theta, active, ca, ac, g_n1, g_mach, g_alt, table, states, outputs, status, fail_k):  # type: ignore[no-untyped-def]
-    """Integrate trajectories b = 0..B-1 in parallel; trajectory b uses input set ``which[b]``."""
-    for b in prange(X0.shape[0]):
-        m = which[b]
-        st, kf = run_one(X0[b], U[m], nsamp[m], dt[m], nsub, theta[b], active[b], ca, ac,
-                         g_n1, g_mach, g_alt, table, states[b], outputs[b])
-        status[b] = st
-        fail_k[b] = kf
+def no_override(M: int) -> tuple[np.ndarray, np.ndarray]:
+    """(OV, mask) arguments of the batch kernel for runs without state override."""
+    return np.zeros((M, 1, N_OV)), np.zeros(N_OV, dtype=np.bool_)
+
+
+def run_one(x0, U, n, dt, nsub, theta, active, ca, ac, g_n1, g_mach, g_alt, table, states, outputs):  # type: ignore[no-untyped-def]
+    """Integrate one trajectory over *n* samples into *states*, *outputs*; returns (status,
+    index of the failing sample).  A batch of one through :func:`run_batch_serial`, so it
+    shares the compiled code of every other run (C-contiguous writable arrays expected)."""
+    status = np.zeros(1, dtype=np.int64)
+    fail_k = np.zeros(1, dtype=np.int64)
+    run_batch_serial(x0[None, :], U[None, :, :], *no_override(1), np.array([n], dtype=np.int64), np.array([float(dt)]),
+                     np.zeros(1, dtype=np.int64), int(nsub), theta[None, :], active[None, :], ca, ac, g_n1, g_mach,
+                     g_alt, table, states[None, :, :], outputs[None, :, :], status, fail_k, np.empty((1, 0)))
+    return int(status[0]), int(fail_k[0])
 
 
 @njit(**_JIT)
-def run_batch_serial(X0, U, nsamp, dt, which, nsub, theta, active, ca, ac, g_n1, g_mach, g_alt, table,  # type: ignore[no-untyped-def]
-                     states, outputs, status, fail_k):
-    """:func:`run_batch` on the calling thread (small batches; callers that parallelise themselves)."""
+def run_batch_serial(X0, U, OV, mask, nsamp, dt, which, nsub, theta, active, ca, ac, g_n1, g_mach, g_alt, table,  # type: ignore[no-untyped-def]
+                     states, outputs, status, fail_k, deriv):
+    """Integrate trajectories b = 0..B-1 on the calling thread (it releases the GIL: the
+    parallel batch runs slices of it on Python threads, see ``simulate.run_kernel``).
+
+    Trajectory b uses input (and override) set ``which[b]``; ``OV`` (M, n, N_OV) is read only
+    where *mask* has an entry set.  *deriv* is (B, 0) for trajectories, or (B, N_STATE + N_AUX)
+    for one derivative evaluation each (:func:`run_core`).  The only entry point from Python
+    into the simulator's compiled code besides :func:`derivative_plan_at`: every entry point
+    links and emits its own copy of the large right-hand side (several seconds of compiling).
+    """
     for b in range(X0.shape[0]):
         m = which[b]
-        st, kf = run_one(X0[b], U[m], nsamp[m], dt[m], nsub, theta[b], active[b], ca, ac,
-                         g_n1, g_mach, g_alt, table, states[b], outputs[b])
+        plan = prepare_theta(theta[b], active[b], ca)
+        st, kf = run_core(X0[b], U[m], OV[m], mask, nsamp[m], dt[m], nsub, plan, active[b], ca, ac,
+                          g_n1, g_mach, g_alt, table, states[b], outputs[b], deriv[b])
         status[b] = st
         fail_k[b] = kf
 
@@ -215,12 +259,32 @@ def prepare(theta, active, ca):  # type: ignore[no-untyped-def]
     return prepare_theta(theta, active, ca)
 
 
-@njit(**_JIT)
+def _inputs_at(U, k, f, n, dt):  # type: ignore[no-untyped-def]
+    """:func:`interp_inputs` in NumPy: (u, ud) at fraction *f* of data interval *k*."""
+    if k >= n - 1:
+        k0, f = n - 2, 1.0
+    else:
+        k0 = k
+    d = U[k0 + 1] - U[k0]
+    return U[k0] + f * d, d / dt
+
+
 def derivative_at(x, U, k, f, n, dt, theta, active, ca, ac, g_n1, g_mach, g_alt, table):  # type: ignore[no-untyped-def]
     """(xdot, aux, outputs) at fraction *f* of data interval *k*: the same right-hand side the
-    integrator uses, for independent integrators, trim and tests."""
-    return derivative_plan_at(x, U, k, f, n, dt, prepare_theta(theta, active, ca), active, ca, ac,
-                              g_n1, g_mach, g_alt, table)
+    integrator uses, for trim and tests (through :func:`run_batch_serial`'s one-evaluation
+    mode; C-contiguous writable arrays expected)."""
+    u, ud = _inputs_at(U, k, f, n, dt)
+    U2 = np.empty((1, 2, N_IN))
+    U2[0, 0] = u
+    U2[0, 1] = u + ud * dt
+    states = np.empty((1, 1, N_STATE))
+    out = np.empty((1, 1, N_OUT))
+    deriv = np.empty((1, N_STATE + N_AUX))
+    status = np.zeros(1, dtype=np.int64)
+    run_batch_serial(np.array(x, dtype=np.float64)[None, :], U2, *no_override(1), np.ones(1, dtype=np.int64),
+                     np.array([float(dt)]), np.zeros(1, dtype=np.int64), 1, theta[None, :], active[None, :], ca, ac,
+                     g_n1, g_mach, g_alt, table, states, out, status, status.copy(), deriv)
+    return deriv[0, :N_STATE], deriv[0, N_STATE:], out[0, 0]
 
 
 @njit(**_JIT)
@@ -228,12 +292,17 @@ def derivative_plan_at(x, U, k, f, n, dt, plan, active, ca, ac, g_n1, g_mach, g_
     """:func:`derivative_at` with the plan made once by :func:`prepare`."""
     u = np.empty(N_IN)
     ud = np.empty(N_IN)
-    xdot = np.empty(N_STATE)
-    aux = np.empty(N_AUX)
-    var = np.empty(N_VAR)
-    coef = np.empty(6)
-    out = np.empty(N_OUT)
     interp_inputs(U, k, f, n, dt, u, ud)
-    derivative(x, u, ud, plan, active, ca, ac, g_n1, g_mach, g_alt, table, xdot, aux, var, coef)
-    sensor_outputs(x, xdot, aux, u, ac, out)
-    return xdot, aux, out
+    # run_core's one-evaluation mode: sample 0 of a two-row input history with these inputs
+    # and rates
+    U2 = np.empty((2, N_IN))
+    for j in range(N_IN):
+        U2[0, j] = u[j]
+        U2[1, j] = u[j] + ud[j] * dt
+    states = np.empty((1, N_STATE))
+    out = np.empty((1, N_OUT))
+    deriv = np.empty(N_STATE + N_AUX)
+    one = np.int64(1)
+    run_core(x.copy(), U2, np.zeros((1, N_OV)), np.zeros(N_OV, dtype=np.bool_), one, dt, one, plan, active, ca, ac,
+             g_n1, g_mach, g_alt, table, states, out, deriv)
+    return deriv[:N_STATE].copy(), deriv[N_STATE:].copy(), out[0].copy()

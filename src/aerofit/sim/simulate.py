@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -22,7 +23,7 @@ import numpy as np
 
 from ..errors import SimulationError, missing_channel
 from ..store.records import Channel, TimeHistory
-from ._integrate import derivative_at, derivative_plan_at, prepare, run_batch, run_batch_serial
+from ._integrate import derivative_at, derivative_plan_at, no_override, prepare, run_batch_serial
 from ._layout import N_IN, N_OUT, N_STATE, OUTPUT_NAMES, OUTPUT_UNITS, REASONS, STATE_NAMES
 from .inputs import SimInputs
 from .model import SimModel
@@ -159,6 +160,41 @@ def _initial_states(initial: Any, B_hint: int | None) -> tuple[np.ndarray, list[
     return x0, None
 
 
+#: Positions of the per-trajectory arrays in :func:`run_batch_serial`'s arguments (the rest are
+#: shared by all trajectories); the last one, *deriv*, is appended by :func:`run_kernel`.
+_PER_TRAJECTORY = (0, 6, 8, 9, 16, 17, 18, 19, 20)
+
+
+def run_kernel(args: tuple[Any, ...], parallel: bool | None = None) -> None:
+    """Run the batch kernel on ``args`` (:func:`run_batch_serial`'s arguments without *deriv*).
+
+    In parallel, slices of the batch go to ``numba.get_num_threads()`` Python threads (the
+    kernel releases the GIL), handed out as threads free up: a core slowed by other processes,
+    or a trajectory that stops early, does not leave the others idle.  Threads rather than a
+    numba ``prange`` kernel because a parallel kernel is one more compiled copy of the whole
+    simulator (about 20 s of compiling on a fresh install).  Default as :func:`simulate`'s.
+    """
+    X0, nsamp, which, nsub = args[0], args[4], args[6], args[7]
+    B = X0.shape[0]
+    args = (*args, np.empty((B, 0)))
+    threads = numba.get_num_threads()
+    if parallel is None:
+        work = int(np.sum(nsamp[which])) * int(nsub)
+        parallel = threads > 1 and B >= 2 * threads and work >= PARALLEL_MIN_STEPS
+    if not parallel or threads < 2 or B < 2:
+        run_batch_serial(*args)
+        return
+    size = max(1, min(8, B // (8 * threads)))
+
+    def piece(lo: int) -> None:
+        hi = min(B, lo + size)
+        run_batch_serial(*(a[lo:hi] if i in _PER_TRAJECTORY else a for i, a in enumerate(args)))
+
+    with ThreadPoolExecutor(max_workers=threads, thread_name_prefix="aerofit-sim") as pool:
+        for f in [pool.submit(piece, lo) for lo in range(0, B, size)]:
+            f.result()
+
+
 def simulate(
     model: SimModel,
     inputs: SimInputs | Sequence[SimInputs],
@@ -263,22 +299,9 @@ def simulate(
     status = np.zeros(B, dtype=np.int64)
     fail_k = np.zeros(B, dtype=np.int64)
     K = kernel_array
-    args = (K(x0), U, nsamp, dt, K(idx, np.int64), int(substeps), K(th), K(act, np.bool_), model.ca, K(ac), K(tn1),
-            K(tm), K(ta), K(tt), states, outputs, status, fail_k)
-    threads = numba.get_num_threads()
-    if parallel is None:
-        work = int(np.sum(nsamp[idx])) * int(substeps)
-        parallel = threads > 1 and B >= 2 * threads and work >= PARALLEL_MIN_STEPS
-    if parallel:
-        # small chunks: trajectories are handed out as threads free up, so a core slowed by other
-        # processes (or a trajectory that stops early) does not leave the others idle at the end
-        old = numba.set_parallel_chunksize(max(1, min(8, B // (8 * threads))))
-        try:
-            run_batch(*args)
-        finally:
-            numba.set_parallel_chunksize(old)
-    else:
-        run_batch_serial(*args)
+    args = (K(x0), U, *no_override(M), nsamp, dt, K(idx, np.int64), int(substeps), K(th), K(act, np.bool_), model.ca,
+            K(ac), K(tn1), K(tm), K(ta), K(tt), states, outputs, status, fail_k)
+    run_kernel(args, parallel)
     t = np.full((B, n_max), np.nan)
     for b in range(B):
         s = ins[idx[b]]
