@@ -22,6 +22,9 @@ def test_fit_oscillation_recovers_frequency_and_damping(wn, zeta):
     assert f.omega_n == pytest.approx(wn, rel=0.01)
     assert f.zeta == pytest.approx(zeta, abs=0.005)
     assert f.period == pytest.approx(2 * np.pi / (wn * np.sqrt(1 - zeta**2)), rel=0.01)
+    # amplitude and phase of the synthetic signal (damped() defaults)
+    assert f.amplitude == pytest.approx(0.05, rel=0.02)
+    assert f.phase == pytest.approx(0.3, abs=0.02)
 
 
 def test_fit_reports_failure_on_flat_signal():

@@ -43,12 +43,24 @@ class OscillationFit:
                 "success": self.success, "message": self.message}
 
 
+def _basis(x: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Columns 1, t, e^(−ζω_n t) sin(ω_d t), e^(−ζω_n t) cos(ω_d t) at x = (ln ω_n, ζ)."""
+    wn, z = np.exp(x[0]), x[1]
+    wd = wn * np.sqrt(max(1 - z * z, 1e-9))
+    e = np.exp(-z * wn * t)
+    return np.column_stack([np.ones_like(t), t, e * np.sin(wd * t), e * np.cos(wd * t)])
+
+
 def fit_oscillation(t: np.ndarray, y: np.ndarray) -> OscillationFit:
     """Fit a damped sinusoid plus linear trend to (t, y) by nonlinear least squares.
 
-    The starting frequency is the FFT peak of the detrended signal; the fit is reported as
-    failed (``success=False``) rather than raised when it does not converge or the signal
-    has no oscillation.
+    Separable least squares (variable projection, Golub & Pereyra): the model is linear in
+    the trend, the amplitude and the phase (as sine and cosine amplitudes) for a given
+    frequency and damping, so only (ln ω_n, ζ) are iterated, each residual being the linear
+    least-squares remainder.  Same minimum as the full six-parameter fit, without the starting
+    phases that one needs.  The starting frequency is the FFT peak of the detrended signal,
+    from three starting damping ratios; the fit is reported as failed (``success=False``)
+    rather than raised when it does not converge or the signal has no oscillation.
     """
     t = np.asarray(t, float) - float(t[0])
     y = np.asarray(y, float)
@@ -64,29 +76,25 @@ def fit_oscillation(t: np.ndarray, y: np.ndarray) -> OscillationFit:
     spec[0] = 0.0
     w0 = float(freqs[int(np.argmax(spec))])
     w0 = max(w0, 2 * np.pi / (t[-1] + dt))
+
+    def res(x: np.ndarray) -> np.ndarray:
+        A = _basis(x, t)
+        return A @ np.linalg.lstsq(A, y, rcond=None)[0] - y
+
     best = None
     for z0 in (0.05, 0.2, 0.5):
-        for ph0 in (0.0, np.pi / 2, np.pi, 3 * np.pi / 2):
-            x0 = np.array([np.log(w0), z0, np.std(yd) * 2, ph0, float(np.mean(y)), 0.0])
-
-            def res(x: np.ndarray) -> np.ndarray:
-                wn, z = np.exp(x[0]), x[1]
-                wd = wn * np.sqrt(max(1 - z * z, 1e-9))
-                return x[4] + x[5] * t + x[2] * np.exp(-z * wn * t) * np.sin(wd * t + x[3]) - y
-
-            try:
-                r = least_squares(res, x0, bounds=([-5, -0.5, -np.inf, -np.inf, -np.inf, -np.inf],
-                                                   [5, 0.99, np.inf, np.inf, np.inf, np.inf]), method="trf")
-            except ValueError:
-                continue
-            if best is None or r.cost < best.cost:
-                best = r
+        try:
+            r = least_squares(res, np.array([np.log(w0), z0]), bounds=([-5, -0.5], [5, 0.99]), method="trf")
+        except (ValueError, np.linalg.LinAlgError):
+            continue
+        if best is None or r.cost < best.cost:
+            best = r
     if best is None:
         return OscillationFit(np.nan, np.nan, np.nan, np.nan, np.nan, False, "fit failed")
     rms = float(np.sqrt(np.mean(best.fun**2)))
     ok = bool(best.success) and rms < 0.5 * np.std(yd)
-    amp, ph = float(best.x[2]), float(best.x[3])
-    if amp < 0:
-        amp, ph = -amp, ph + np.pi
+    b_sin, b_cos = np.linalg.lstsq(_basis(best.x, t), y, rcond=None)[0][2:]
+    # b_sin sin(ω_d t) + b_cos cos(ω_d t) = A sin(ω_d t + φ)
+    amp, ph = float(np.hypot(b_sin, b_cos)), float(np.arctan2(b_cos, b_sin))
     return OscillationFit(float(np.exp(best.x[0])), float(best.x[1]), amp, float(np.mod(ph, 2 * np.pi)), rms, ok,
                           "" if ok else "poor damped-sinusoid fit")
