@@ -12,9 +12,12 @@ from ._cliutil import add_json_option, console, write_json
 log = logging.getLogger(__name__)
 
 
-def _engine_options(p: argparse.ArgumentParser) -> None:
+def _engine_options(p: argparse.ArgumentParser, auto_workers: bool = False) -> None:
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--workers", type=int, metavar="N", help="run per-maneuver stages on a local Dask cluster of N workers")
+    extra = (" (default: one per core, up to 4, when Dask is installed and there are two or more cores; "
+             "0 runs every stage in this process)") if auto_workers else " (0: in this process, the default)"
+    g.add_argument("--workers", type=int, metavar="N", help="run per-maneuver stages on a local Dask cluster of N workers"
+                   + extra)
     g.add_argument("--scheduler", metavar="ADDRESS", help="run per-maneuver stages on an existing Dask scheduler")
 
 
@@ -31,7 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                                    "validate, report.  The database goes to DIR/aerofit-db unless --db is given.")
     p.add_argument("--out", default="aerofit-demo", metavar="DIR", help="output directory (default ./aerofit-demo)")
     p.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
-    _engine_options(p)
+    _engine_options(p, auto_workers=True)
     _recompute_option(p)
     add_json_option(p)
     p.set_defaults(func=cmd_demo)
@@ -136,9 +139,28 @@ def print_summary(result: Any) -> None:
     console.print(f"total {result.seconds:.1f} s")
 
 
+def local_workers() -> int:
+    """Workers of the demo's default local cluster: one per core this process may use (up to 4),
+    0 (in process) on one core or without Dask.  The demo's per-maneuver stages (calibration
+    blocks, output-error fits) are independent: on the 2-core reference machine two workers
+    take calibration from 89 s to 46 s and output error from 67 s to 36 s (docs/STATUS.md)."""
+    import importlib.util
+    import os
+
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cores = os.cpu_count() or 1
+    if cores < 2 or importlib.util.find_spec("distributed") is None:
+        return 0
+    return min(cores, 4)
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from .pipeline import demo_spec, run_pipeline
 
+    if args.workers is None and args.scheduler is None:
+        args.workers = local_workers()
     db = Path(args.out) / "aerofit-db" if args.db == "aerofit-db" else Path(args.db)
     result = run_pipeline(demo_spec(args.seed), _options(args, db), _announce(args.quiet))
     if not args.quiet:

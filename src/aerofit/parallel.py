@@ -185,8 +185,17 @@ class Engine:
             if self.scheduler:
                 self._client = Client(self.scheduler)
             else:
-                self._cluster = LocalCluster(n_workers=int(self.workers or 1), threads_per_worker=1,
-                                             processes=True, dashboard_address=None, host="127.0.0.1")
+                import dask
+
+                # Dask starts its workers with MALLOC_TRIM_THRESHOLD_=65536 (memory back to the OS
+                # early).  The stages allocate and free many mid-sized NumPy temporaries: with it, a
+                # block calibration ran 1.6x as long (measured in one process with that variable
+                # set, most of it system time); the workers keep glibc's adaptive default.
+                env = {k: v for k, v in (dask.config.get("distributed.nanny.pre-spawn-environ", {}) or {}).items()
+                       if k != "MALLOC_TRIM_THRESHOLD_"}
+                with dask.config.set({"distributed.nanny.pre-spawn-environ": env}):
+                    self._cluster = LocalCluster(n_workers=int(self.workers or 1), threads_per_worker=1,
+                                                 processes=True, dashboard_address=None, host="127.0.0.1")
                 self._client = Client(self._cluster)
         return self
 

@@ -3,6 +3,7 @@
 import os
 
 import dask
+import dask.distributed  # noqa: F401 - loads Dask's distributed configuration before the tests change it
 import numpy as np
 
 from aerofit.parallel import Engine, TaskFailure
@@ -58,3 +59,16 @@ def test_two_maps_over_the_same_keys_give_their_own_results() -> None:
         keys = ["m1", "m2"]
         assert eng.map(_double, [1, 2], keys=keys) == [2, 4]
         assert eng.map(_negate, [1, 2], keys=keys) == [-1, -2]
+
+
+def _environment(_: int) -> tuple[str | None, str | None]:
+    return os.environ.get("MALLOC_TRIM_THRESHOLD_"), os.environ.get("OMP_NUM_THREADS")
+
+
+def test_local_workers_keep_glibc_adaptive_trimming_and_single_threaded_blas() -> None:
+    # Dask's default MALLOC_TRIM_THRESHOLD_=65536 made a block calibration 1.6x slower on the
+    # workers (parallel.Engine removes it); its single-threaded BLAS setting stays
+    with Engine(workers=1) as eng:
+        assert eng.map(_environment, [0]) == [(None, "1")]
+    # the caller's Dask configuration is left as it was
+    assert dask.config.get("distributed.nanny.pre-spawn-environ")["MALLOC_TRIM_THRESHOLD_"] == 65536
