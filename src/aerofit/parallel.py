@@ -182,6 +182,9 @@ class Engine:
                 from dask.distributed import Client, LocalCluster
             except ImportError:
                 raise AerofitError("the Dask engine needs 'pip install aerofit[dask]'") from None
+            # Dask's scheduler and nannies log at INFO in this process: only when aerofit does (-v)
+            if not log.isEnabledFor(logging.INFO):
+                logging.getLogger("distributed").setLevel(logging.WARNING)
             if self.scheduler:
                 self._client = Client(self.scheduler)
             else:

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from aerofit.aero import AeroModel, make_term
-from aerofit.aero.blend import attach_envelopes, blend, envelope_from_samples, smoothstep
+from aerofit.aero.blend import attach_envelopes, blend, envelope_from_samples, failed_checks, smoothstep
 from aerofit.aero.model import VARIABLES
 from aerofit.errors import DataError, ModelSpecError
 
@@ -251,6 +251,9 @@ def test_no_new_extrema_check_flags_a_narrow_band():
                        make_term("Cm_off", "Cm", "1", value=-0.3, info={"envelope": {"alpha": [-0.5, 1.5]}})])
     narrow = blend(base, ident, {"alpha": 0.1}, grid_variables=("alpha",))
     assert narrow.checks["new_extrema"] and not narrow.checks["passed"]
+    # the one-line warning names the term, the variable and the band that would remove it
+    line = failed_checks(narrow.checks)
+    assert "new extremum in Cm[1] along alpha" in line and "band" in line and "\n" not in line
     assert narrow.checks["max_spurious_slope"]["Cm[1]"]["alpha"] == pytest.approx(0.3 * 1.5 / 0.1, rel=1e-3)
     wide = blend(base, ident, {"alpha": 0.8}, grid_variables=("alpha",))
     assert wide.checks["new_extrema"] == [] and wide.checks["passed"]

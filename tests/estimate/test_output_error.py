@@ -362,6 +362,12 @@ def test_average_by_mach_weighted_and_fig3(aircraft, lat_maneuver):
     assert avg.increment[0, 0] == pytest.approx((w @ [0.010, 0.020]) / w.sum())
     assert avg.std[0, 0] == pytest.approx(1 / math.sqrt(w.sum()))
     assert avg.increment[0, 1] == pytest.approx(-0.03) and avg.count[0].tolist() == [2, 2]
+    # Birge ratio by hand: mean 0.012, chi2 = (0.002/0.001)^2 + (0.008/0.002)^2 = 20 on 1 dof;
+    # the second parameter: two corrections 0.01 from their mean at sigma 0.002, chi2 = 50
+    assert avg.birge[0].tolist() == pytest.approx([math.sqrt(20.0), math.sqrt(50.0)])
+    assert avg.std_scaled[0, 0] == pytest.approx(avg.std[0, 0] * math.sqrt(20.0))
+    # one maneuver at Mach 0.5: no scatter to judge by, the standard error as it is
+    assert np.isnan(avg.birge[1]).all() and avg.std_scaled[1].tolist() == avg.std[1].tolist()
     assert avg.ratio[1, 0] == pytest.approx(0.030 / 0.08)
     assert len(avg.excluded) == 1 and "not converged" in avg.excluded[0]
     fig = avg.plot()
@@ -375,6 +381,7 @@ def test_average_by_mach_weighted_and_fig3(aircraft, lat_maneuver):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert avg.to_pandas().shape[0] == 4 and avg.to_dict()["mach"] == pytest.approx([0.305, 0.5])
+    assert avg.to_dict()["parameters"][avg.parameter_names[0]]["birge"][1] is None
 
 
 # --------------------------------------------------------------- spline nodes, one by one, failures

@@ -1220,6 +1220,12 @@ def fit_output_error_each(
 # =============================================================================================
 # Per-Mach averaging (paper Fig. 3)
 # =============================================================================================
+
+def _nan_to_none(a: np.ndarray) -> list[float | None]:
+    """JSON-friendly list: NaN as null."""
+    return [float(v) if np.isfinite(v) else None for v in a]
+
+
 @dataclass(frozen=True)
 class MachAverage:
     """Per-maneuver corrections averaged at each Mach point, weighted by 1/σ².
@@ -1227,6 +1233,14 @@ class MachAverage:
     ``increment[i, k]`` is the weighted mean correction of parameter k at Mach point i,
     ``std[i, k]`` its standard error (Σ 1/σ²)^(-1/2), ``scatter[i, k]`` the sample standard
     deviation of the individual corrections, ``count[i, k]`` how many maneuvers contributed.
+
+    ``birge[i, k]`` is the Birge ratio √(χ²/(n−1)), χ² = Σ (c_j − c̄)²/σ_j², of the n individual
+    corrections about their mean: about 1 when they scatter as their standard errors say, larger
+    when something the standard errors leave out (model-structure error, a calibration error
+    that differs between maneuvers) moves them.  ``std_scaled`` is ``std`` times max(1, birge),
+    the usual correction for mutually inconsistent measurements (Birge 1932; the Particle Data
+    Group's scale factor); with one maneuver it is ``std``.  Neither can show an error every
+    maneuver at the point shares.
     """
 
     mach: np.ndarray  # (n_points,)
@@ -1239,11 +1253,19 @@ class MachAverage:
     maneuvers: tuple[tuple[str, ...], ...]  # per point
     excluded: tuple[str, ...]  # results left out (not converged / parameter missing), with reason
     terms: Mapping[str, Term] = field(default_factory=dict)  # the estimated terms (new increment terms)
+    birge: np.ndarray = field(default_factory=lambda: np.empty(0))  # (n_points, p) Birge ratio; NaN: one maneuver
 
     def __post_init__(self) -> None:
-        for f in ("mach", "increment", "std", "scatter", "reference"):
+        if np.shape(self.birge) != np.shape(self.increment):
+            object.__setattr__(self, "birge", np.full(np.shape(self.increment), np.nan))
+        for f in ("mach", "increment", "std", "scatter", "reference", "birge"):
             object.__setattr__(self, f, _ro(getattr(self, f)))
         object.__setattr__(self, "count", _ro(self.count, int))
+
+    @property
+    def std_scaled(self) -> np.ndarray:
+        """``std`` times max(1, Birge ratio): the standard error the scatter between maneuvers supports."""
+        return _ro(self.std * np.where(np.isfinite(self.birge), np.maximum(self.birge, 1.0), 1.0))
 
     @property
     def ratio(self) -> np.ndarray:
@@ -1262,7 +1284,8 @@ class MachAverage:
                 n: {"increment": self.increment[:, k].tolist(), "std": self.std[:, k].tolist(),
                     "scatter": self.scatter[:, k].tolist(), "count": self.count[:, k].tolist(),
                     "reference": self.reference[:, k].tolist(), "ratio": self.ratio[:, k].tolist(),
-                    "ratio_std": self.ratio_std[:, k].tolist()}
+                    "ratio_std": self.ratio_std[:, k].tolist(), "birge": _nan_to_none(self.birge[:, k]),
+                    "std_scaled": self.std_scaled[:, k].tolist()}
                 for k, n in enumerate(self.parameter_names)},
             "maneuvers": [list(m) for m in self.maneuvers],
             "excluded": list(self.excluded),
@@ -1277,7 +1300,8 @@ class MachAverage:
                 rows.append({"mach": mach, "parameter": n, "increment": self.increment[i, k], "std": self.std[i, k],
                              "scatter": self.scatter[i, k], "count": self.count[i, k],
                              "reference": self.reference[i, k], "ratio": self.ratio[i, k],
-                             "ratio_std": self.ratio_std[i, k]})
+                             "ratio_std": self.ratio_std[i, k], "birge": self.birge[i, k],
+                             "std_scaled": self.std_scaled[i, k]})
         return pd.DataFrame(rows)
 
     def plot(self, parameters: Sequence[str] | None = None, sigma: float = 1.0) -> Any:
@@ -1397,6 +1421,7 @@ def average_by_mach(results: Sequence[Any], parameters: Sequence[str] | None = N
     inc = np.full((P, p), np.nan)
     std = np.full((P, p), np.nan)
     scat = np.full((P, p), np.nan)
+    birge = np.full((P, p), np.nan)
     cnt = np.zeros((P, p), dtype=int)
     ref = np.full((P, p), np.nan)
     machs = np.zeros(P)
@@ -1424,6 +1449,8 @@ def average_by_mach(results: Sequence[Any], parameters: Sequence[str] | None = N
             inc[i, k] = float(np.sum(w * np.array(vals)) / np.sum(w))
             std[i, k] = float(1.0 / math.sqrt(np.sum(w)))
             scat[i, k] = float(np.std(vals, ddof=1)) if len(vals) > 1 else math.nan
+            if len(vals) > 1:
+                birge[i, k] = math.sqrt(float(np.sum(w * np.square(np.array(vals) - inc[i, k]))) / (len(vals) - 1))
             cnt[i, k] = len(vals)
             ref[i, k] = float(np.mean(refs))
     terms: dict[str, Term] = {}
@@ -1432,4 +1459,4 @@ def average_by_mach(results: Sequence[Any], parameters: Sequence[str] | None = N
             for t in r.model.terms:
                 if t.name in {n.split("[", 1)[0] for n in names}:
                     terms.setdefault(t.name, t)
-    return MachAverage(machs, names, inc, std, scat, cnt, ref, tuple(members), tuple(excluded), terms)
+    return MachAverage(machs, names, inc, std, scat, cnt, ref, tuple(members), tuple(excluded), terms, birge)
