@@ -132,17 +132,25 @@ def main() -> None:
             print(f"    diverged: {d}")
     print(f"{len(results)} fits in {time.perf_counter() - t0:.0f} s")
     avg = average_by_mach(results)
-    print("\nper Mach point (weighted mean ± σ of the mean, colored residuals) vs truth correction:")
+    print("\nper Mach point (weighted mean ± σ of the mean, colored residuals; z also with σ scaled by the"
+          " Birge ratio of the maneuvers' scatter) vs truth correction:")
     ok_all = True
+    within = {n: [0, 0] for n in avg.parameter_names[:3]}  # [with σ, with scaled σ]
     for i, m in enumerate(avg.mach):
         ids = avg.maneuvers[i]
         parts = []
         for k, n in enumerate(avg.parameter_names[:3]):
             tc = float(np.mean([truth_corr[j][n] for j in ids]))
             z = (avg.increment[i, k] - tc) / avg.std[i, k] if avg.std[i, k] > 0 else math.inf
+            zs = (avg.increment[i, k] - tc) / avg.std_scaled[i, k] if avg.std_scaled[i, k] > 0 else math.inf
             ok_all &= abs(z) <= 2.0
-            parts.append(f"{n} {avg.increment[i, k]:+.4f}±{avg.std[i, k]:.4f} truth {tc:+.4f} z {z:+.1f}")
+            within[n][0] += abs(z) <= 2.0
+            within[n][1] += abs(zs) <= 2.0
+            parts.append(f"{n} {avg.increment[i, k]:+.4f}±{avg.std[i, k]:.4f} (Birge {avg.birge[i, k]:.1f}) "
+                         f"truth {tc:+.4f} z {z:+.1f} scaled {zs:+.1f}")
         print(f"  M {m:.2f} ({len(ids)}): " + "  ".join(parts))
+    print("within 2σ of truth, of " + str(avg.mach.size) + " Mach points (σ / Birge-scaled σ): "
+          + ", ".join(f"{n} {a}/{b}" for n, (a, b) in within.items()))
     k = avg.parameter_names.index("dCn_beta")
     slope = np.polyfit(avg.mach, avg.increment[:, k], 1)[0] if avg.mach.size > 1 else math.nan
     print(f"\nwithin 2σ at every Mach point: {ok_all}; ΔCn_β trend with Mach: {slope:+.4f} per unit Mach "

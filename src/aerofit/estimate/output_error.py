@@ -619,7 +619,10 @@ class OutputErrorEstimator:
         Solver tolerances (NL2SOL: ``xctol``, ``rfctol``; SciPy: its three); default: the
         solver's own (NL2SOL's √eps and max(1e-10, eps^(2/3)); 1e-10 for SciPy).
     ml_passes : int
-        Most R updates of the ML relaxation.
+        Most R updates of the ML relaxation.  The relaxation converges linearly: where model
+        error dominates a channel's residual its variance falls by a near-constant factor per
+        pass (0.6-0.7 on the campaign's rudder 3-2-1-1s, 0.99 -> 0.006 over ten passes), so the
+        default allows 20.
     ml_rtol : float
         ML stops when every noise variance changes by less than this fraction.
     callback : callable(OEIteration), optional
@@ -642,7 +645,7 @@ class OutputErrorEstimator:
         xtol: float | None = None,
         ftol: float | None = None,
         gtol: float | None = None,
-        ml_passes: int = 10,
+        ml_passes: int = 20,
         ml_rtol: float = 2e-3,
         colored_residuals: bool = True,
         callback: Callable[[OEIteration], None] | None = None,
