@@ -6,7 +6,8 @@ driven by an elevator doublet and an aileron 3-2-1-1 about trim, each trajectory
 perturbed parameter vector (what one output-error Jacobian needs).
 
 * aerofit: one :func:`aerofit.sim.simulate` call, serial (``parallel=False``, one thread) and
-  parallel (numba ``prange`` over trajectories on all of numba's threads), median wall time of
+  parallel (slices of the batch on ``numba.get_num_threads()`` Python threads; the compiled
+  kernel releases the GIL), median wall time of
   ``--repeats`` calls of each, alternating, after a warm-up call (compilation excluded; the
   numba cache is used when present).  The machine may be shared: CPU time per step is printed
   too (for the serial run it is the speed of one core regardless of the load).

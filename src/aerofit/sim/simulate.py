@@ -224,7 +224,8 @@ def simulate(
     mode : "absolute" -- recorded inputs as given; "increments" -- recorded deflections applied
         about each trajectory's trim (:meth:`SimInputs.about_trim`)
     names : a label per trajectory
-    parallel : integrate the trajectories on numba's threads (``numba.set_num_threads``); default
+    parallel : integrate the trajectories on ``numba.get_num_threads()`` threads (set with
+        ``numba.set_num_threads``; :func:`run_kernel`); default
         when there are at least two threads and the batch has enough work to share
         (:data:`PARALLEL_MIN_STEPS` trajectory-steps, at least two trajectories per thread).
         The results do not depend on it.
