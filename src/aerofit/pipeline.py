@@ -283,6 +283,11 @@ class PipelineResult:
                 for f in failed:
                     item, _, why = str(f).partition(": ")
                     per[item] = why
+            elif s.stage == "blend":  # the blended model's own checks (continuity, no new extrema)
+                from .aero.blend import failed_checks
+
+                checks = s.summary.get("checks") or {}
+                per = {"model checks": failed_checks(checks)} if checks.get("passed") is False else {}
             else:
                 per = {str(k): str(v) for k, v in dict(failed).items()}
             if per:

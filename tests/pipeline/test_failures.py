@@ -23,16 +23,18 @@ def test_failures_name_the_stage_the_item_and_why() -> None:
         "reconstruct": {"n": 3, "failed": {}},
         "output_error": {"failed": ["m4: not converged [max_iterations]",
                                     "m2: TaskFailure: worker failure: KilledWorker"]},
+        "blend": {"checks": {"passed": False, "max_slope_kink_exact": 0.03, "new_extrema": []}},
     })
     assert res.failures() == {
         "preprocess": {"m1": "m1: ChannelError: no channel 'q'"},
         "calibrate": {"B2": "did not converge in 40 iterations",
                       "m3": "left out of its block's fit: unrepaired dropouts in ax"},
         "output_error": {"m4": "not converged [max_iterations]", "m2": "TaskFailure: worker failure: KilledWorker"},
+        "blend": {"model checks": "slope kink at a band edge 0.03 (limit 0.01)"},
     }
     assert res.to_dict()["failures"] == res.failures()
 
 
 def test_a_run_that_did_everything_has_no_failures() -> None:
     assert _result({"preprocess": {"n": 2, "failed": {}}, "calibrate": {"blocks": {}, "failed": [], "left_out": {}},
-                    "validate": {"summary": {}}}).failures() == {}
+                    "blend": {"checks": {"passed": True}}, "validate": {"summary": {}}}).failures() == {}

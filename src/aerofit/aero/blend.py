@@ -915,7 +915,7 @@ def failed_checks(checks: Mapping[str, Any]) -> str:
     for e in failing[:3]:
         cfg = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in e["configuration"].items())
         at = ", ".join(f"{k} {v:.3g}" for k, v in e["at"].items())
-        scale_free.append(f"new extremum in {e['term']}{' [' + cfg + ']' if cfg else ''} along {e['variable']} at {at}: "
+        scale_free.append(f"new extremum in {e['term']}{' (' + cfg + ')' if cfg else ''} along {e['variable']} at {at}: "
                           f"{100 * e['relative_height']:.1f} % of the value, a band {e['band_needed']:.3g} wide "
                           f"would remove it")
     if len(failing) > 3:
