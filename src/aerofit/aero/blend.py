@@ -904,23 +904,23 @@ def blend(
 
 def failed_checks(checks: Mapping[str, Any]) -> str:
     """One line naming the blend checks that failed (:func:`_run_checks`'s limits), worst first."""
-    scale_free = []
+    parts = []
     if checks.get("max_slope_kink_exact", 0.0) > 1e-2:
-        scale_free.append(f"slope kink at a band edge {checks['max_slope_kink_exact']:.3g} (limit 0.01)")
+        parts.append(f"slope kink at a band edge {checks['max_slope_kink_exact']:.3g} (limit 0.01)")
     for key, what in (("max_value_jump_table", "value jump in the tables"), ("max_inside_error", "error inside the data"),
                       ("max_outside_error", "error outside the bands")):
         if checks.get(key, 0.0) > 1e-9:
-            scale_free.append(f"{what} {checks[key]:.3g}")
+            parts.append(f"{what} {checks[key]:.3g}")
     failing = sorted((e for e in checks.get("new_extrema", []) if e.get("fails")), key=lambda e: -e["relative_height"])
     for e in failing[:3]:
         cfg = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in e["configuration"].items())
         at = ", ".join(f"{k} {v:.3g}" for k, v in e["at"].items())
-        scale_free.append(f"new extremum in {e['term']}{' (' + cfg + ')' if cfg else ''} along {e['variable']} at {at}: "
+        parts.append(f"new extremum in {e['term']}{' (' + cfg + ')' if cfg else ''} along {e['variable']} at {at}: "
                           f"{100 * e['relative_height']:.1f} % of the value, a band {e['band_needed']:.3g} wide "
                           f"would remove it")
     if len(failing) > 3:
-        scale_free.append(f"{len(failing) - 3} more new extrema")
-    return "; ".join(scale_free) or "see blend.checks"
+        parts.append(f"{len(failing) - 3} more new extrema")
+    return "; ".join(parts) or "see blend.checks"
 
 
 def _unique(name: str, used: set[str]) -> str:
