@@ -902,25 +902,39 @@ def blend(
     return BlendResult(out, checks, tuple(b.notes), b)
 
 
-def failed_checks(checks: Mapping[str, Any]) -> str:
-    """One line naming the blend checks that failed (:func:`_run_checks`'s limits), worst first."""
+#: The blend checks' limits: (key in the checks, what it measures, limit, relative to the tables'
+#: scale).  One place for :func:`_run_checks`' verdict and :func:`failed_checks`' wording.
+_CHECK_LIMITS: tuple[tuple[str, str, float, bool], ...] = (
+    ("max_slope_kink_exact", "slope kink at a band edge", 1e-2, False),
+    ("max_value_jump_table", "value jump in the tables", 1e-6, True),
+    ("max_inside_error", "error inside the data", 1e-9, True),
+    ("max_outside_error", "error outside the bands", 1e-9, True),
+)
+
+
+def _violations(checks: Mapping[str, Any]) -> list[str]:
+    """The failed blend checks of a checks dict, worst new extrema first (empty: all passed)."""
+    scale = float(checks.get("scale", 1.0))
     parts = []
-    if checks.get("max_slope_kink_exact", 0.0) > 1e-2:
-        parts.append(f"slope kink at a band edge {checks['max_slope_kink_exact']:.3g} (limit 0.01)")
-    for key, what in (("max_value_jump_table", "value jump in the tables"), ("max_inside_error", "error inside the data"),
-                      ("max_outside_error", "error outside the bands")):
-        if checks.get(key, 0.0) > 1e-9:
-            parts.append(f"{what} {checks[key]:.3g}")
+    for key, what, limit, relative in _CHECK_LIMITS:
+        value, lim = float(checks.get(key, 0.0)), limit * scale if relative else limit
+        if not value <= lim:  # NaN fails too
+            parts.append(f"{what} {value:.3g} (limit {lim:.3g})")
     failing = sorted((e for e in checks.get("new_extrema", []) if e.get("fails")), key=lambda e: -e["relative_height"])
     for e in failing[:3]:
         cfg = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in e["configuration"].items())
         at = ", ".join(f"{k} {v:.3g}" for k, v in e["at"].items())
         parts.append(f"new extremum in {e['term']}{' (' + cfg + ')' if cfg else ''} along {e['variable']} at {at}: "
-                          f"{100 * e['relative_height']:.1f} % of the value, a band {e['band_needed']:.3g} wide "
-                          f"would remove it")
+                     f"{100 * e['relative_height']:.1f} % of the value, a band {e['band_needed']:.3g} wide "
+                     f"would remove it")
     if len(failing) > 3:
         parts.append(f"{len(failing) - 3} more new extrema")
-    return "; ".join(parts) or "see blend.checks"
+    return parts
+
+
+def failed_checks(checks: Mapping[str, Any]) -> str:
+    """One line naming the blend checks that failed, with their limits, worst first."""
+    return "; ".join(_violations(checks)) or "see blend.checks"
 
 
 def _unique(name: str, used: set[str]) -> str:
@@ -1117,10 +1131,7 @@ def _run_checks(b: _Blend, out: AeroModel, tables: Mapping[tuple[str, Key], tupl
                     spurious.setdefault(label, {})
                     spurious[label][v] = max(spurious[label].get(v, 0.0), sp)
     scale = 1.0 + max((float(np.max(np.abs(f))) for _, fs in tables.values() for f in fs.values()), default=0.0)
-    failing = [e for e in new_extrema if e["fails"]]
-    passed = bool(jv_t <= 1e-6 * scale and js_e <= 1e-2 and inside <= 1e-9 * scale and outside <= 1e-9 * scale
-                  and not failing)
-    return {
+    checks: dict[str, Any] = {
         "n_band_edges": n_edges,
         "max_value_jump_table": jv_t,
         "max_value_jump_exact": jv_e,
@@ -1132,5 +1143,7 @@ def _run_checks(b: _Blend, out: AeroModel, tables: Mapping[tuple[str, Key], tupl
         "extrema_tol": extrema_tol,
         "max_spurious_slope": spurious,
         "max_tabulation_error": tab_err,
-        "passed": passed,
+        "scale": scale,
     }
+    checks["passed"] = not _violations(checks)
+    return checks

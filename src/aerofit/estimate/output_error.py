@@ -1281,6 +1281,7 @@ class MachAverage:
             return _ro(self.std / np.abs(self.reference))
 
     def to_dict(self) -> dict[str, Any]:
+        std_scaled = self.std_scaled
         return {
             "mach": self.mach.tolist(),
             "parameters": {
@@ -1288,7 +1289,7 @@ class MachAverage:
                     "scatter": self.scatter[:, k].tolist(), "count": self.count[:, k].tolist(),
                     "reference": self.reference[:, k].tolist(), "ratio": self.ratio[:, k].tolist(),
                     "ratio_std": self.ratio_std[:, k].tolist(), "birge": _nan_to_none(self.birge[:, k]),
-                    "std_scaled": self.std_scaled[:, k].tolist()}
+                    "std_scaled": std_scaled[:, k].tolist()}
                 for k, n in enumerate(self.parameter_names)},
             "maneuvers": [list(m) for m in self.maneuvers],
             "excluded": list(self.excluded),
@@ -1298,13 +1299,14 @@ class MachAverage:
         import pandas as pd
 
         rows = []
+        std_scaled = self.std_scaled
         for i, mach in enumerate(self.mach):
             for k, n in enumerate(self.parameter_names):
                 rows.append({"mach": mach, "parameter": n, "increment": self.increment[i, k], "std": self.std[i, k],
                              "scatter": self.scatter[i, k], "count": self.count[i, k],
                              "reference": self.reference[i, k], "ratio": self.ratio[i, k],
                              "ratio_std": self.ratio_std[i, k], "birge": self.birge[i, k],
-                             "std_scaled": self.std_scaled[i, k]})
+                             "std_scaled": std_scaled[i, k]})
         return pd.DataFrame(rows)
 
     def plot(self, parameters: Sequence[str] | None = None, sigma: float = 1.0) -> Any:
