@@ -75,6 +75,25 @@ def test_stepwise_removes_a_term_that_lost_significance():
     assert "Cm_beta2" in sw.rejected
 
 
+def test_stepwise_when_the_coefficient_terms_are_not_contiguous_in_the_model():
+    # with_terms appends new terms at the end, after other coefficients' terms: the search must
+    # map each term to its own design columns, not assume the coefficient's parameters follow
+    # one another in theta (it used to pick the wrong columns, or fail with an IndexError)
+    base = AeroModel([make_term("Cm_0", "Cm"), make_term("Cm_alpha", "Cm", "alpha"),
+                      make_term("CL_0", "CL"), make_term("CL_alpha", "CL", "alpha",
+                                                         spline={"alpha": {"knots": [0.0, 0.05, 0.1]}})])
+    extra = [t for t in full_lon_model().terms if t.name not in ("Cm_0", "Cm_alpha")]
+    interleaved = base.with_terms(extra)
+    assert interleaved.term_slice("Cm_q").start - interleaved.term_slice("Cm_alpha").stop == 4  # CL's 4 in between
+    data = lon_group()
+    ref = stepwise(full_lon_model(), "Cm", data)
+    sw = stepwise(interleaved, "Cm", data)
+    assert set(sw.selected) == set(ref.selected) == {"Cm_0", "Cm_alpha", "Cm_q", "Cm_de"}
+    for name in ref.selected:
+        assert sw.result.value(name) == pytest.approx(ref.result.value(name), rel=1e-10)
+        assert sw.partial_f.get(name) == pytest.approx(ref.partial_f.get(name), rel=1e-8, nan_ok=True)
+
+
 def test_stepwise_validates_inputs():
     with pytest.raises(ModelSpecError, match="Cm_qq"):
         stepwise(full_lon_model(), "Cm", lon_group(), candidates=["Cm_qq"])

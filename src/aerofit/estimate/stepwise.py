@@ -181,9 +181,13 @@ class _SubsetFitter:
         n = design.n
         yy = float(self.R[:, P] @ self.R[:, P])
         self.sigma2_max = max(yy - design.ysum ** 2 / n, 0.0) / (2 * n)
-        self.slices = {t.name: model.term_slice(t.name) for t in model.terms_of(design.coefficient)}
-        off = min((s.start for s in self.slices.values()), default=0)
-        self.local = {k: slice(s.start - off, s.stop - off) for k, s in self.slices.items()}
+        # the design's columns are the coefficient's parameters in term order; in the model's theta
+        # they need not be contiguous (with_terms appends a new term after every other coefficient's)
+        self.local: dict[str, slice] = {}
+        col = 0
+        for t in model.terms_of(design.coefficient):
+            self.local[t.name] = slice(col, col + t.n_params)
+            col += t.n_params
 
     def fit(self, included: Iterable[str]) -> dict[str, Any]:
         inc = set(included)
