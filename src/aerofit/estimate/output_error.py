@@ -436,11 +436,34 @@ class OutputErrorResult:
     elapsed: float  # [s]
     settings: Mapping[str, Any] = field(default_factory=dict)
     solver_history: tuple[Any, ...] = ()  # per ML pass: (pass, the solver's own iteration records)
+    # the sensor calibration's uncertainty carried into the estimates (estimate/oe_calibration.py):
+    # {"block", "names", "sensitivity" (aero x calibration: d increment / d parameter), "cov"}
+    calibration: Mapping[str, Any] = field(default_factory=dict)
+    # the σ per output the last solve weighted the residuals with (1/σ²), shaped like noise_std:
+    # the ML pass's R (≈ noise_std), or WLS's fixed weights; empty when unknown
+    weight_std: np.ndarray = field(default_factory=lambda: np.empty(0))
 
     def __post_init__(self) -> None:
         for f in ("base", "increment", "std", "std_colored", "cov", "cov_colored", "reference", "nuisance",
-                  "nuisance_std", "noise_std"):
+                  "nuisance_std", "noise_std", "weight_std"):
             object.__setattr__(self, f, _ro(getattr(self, f)))
+
+    @property
+    def std_calibration(self) -> np.ndarray:
+        """Standard error of each aero estimate due to the calibration's uncertainty: √diag(G C Gᵀ)
+        with G = ∂increment/∂(calibration parameters), C their covariance; NaN where not propagated."""
+        if not self.calibration:
+            return _ro(np.full(len(self.parameter_names), np.nan))
+        G = np.asarray(self.calibration["sensitivity"], float)
+        C = np.asarray(self.calibration["cov"], float)
+        return _ro(np.sqrt(np.clip(np.einsum("ij,jk,ik->i", G, C, G), 0, None)))
+
+    @property
+    def std_total(self) -> np.ndarray:
+        """√(std_colored² + std_calibration²): the estimate's standard error with the data's
+        calibration uncertainty included (std_colored where none was propagated)."""
+        sc = self.std_calibration
+        return _ro(np.where(np.isfinite(sc), np.hypot(self.std_colored, np.nan_to_num(sc)), self.std_colored))
 
     # ---- derived -----------------------------------------------------------------------------
     @property
@@ -493,6 +516,9 @@ class OutputErrorResult:
                          "increment": float(self.increment[k]), "base": float(self.base[k]),
                          "std_colored": float(self.std_colored[k]), "reference": float(self.reference[k]),
                          "reference_name": self.reference_names[k], "ratio": float(self.ratio[k])}
+            if self.calibration:
+                params[n]["std_calibration"] = float(self.std_calibration[k])
+                params[n]["std_total"] = float(self.std_total[k])
         nuis = {n: {"value": float(v), "std": float(s), "fixed": False}
                 for n, v, s in zip(self.nuisance_names, self.nuisance, self.nuisance_std, strict=True)}
         noise = (dict(zip(self.output_names, self.noise_std.tolist(), strict=True)) if self.noise_std.ndim == 1 else
@@ -524,6 +550,9 @@ class OutputErrorResult:
             "divergences": [str(d) for d in self.divergences],
             "history": [h.to_dict() for h in self.history],
             "settings": dict(self.settings),
+            **({"calibration": {"block": self.calibration.get("block", ""), "names": list(self.calibration["names"]),
+                                "sensitivity": np.asarray(self.calibration["sensitivity"], float).tolist()}}
+               if self.calibration else {}),
         }
 
     def to_pandas(self) -> Any:
@@ -733,6 +762,62 @@ class OutputErrorEstimator:
                 raise EstimationError(f"initial state {s!r} cannot be estimated by {type(problem).__name__}"
                                       f"{suggest(s, problem.initial_state_names)}; supported: {problem.initial_state_names}")
         return _Fit(self, problem, unk, model).run()
+
+    def data_sensitivity(self, result: OutputErrorResult, model: AeroModel, maneuvers: Sequence[Any],
+                         perturbed: Sequence[Sequence[Any]], aircraft: Any, **sim_options: Any) -> np.ndarray:
+        """Linearized change of the estimates when the data change (errors-in-the-data propagation).
+
+        *result* is this estimator's fit of *model* to *maneuvers*; each entry of *perturbed* is
+        the same maneuvers with some channels changed (e.g. corrected by another calibration).
+        At the estimate ẑ, with the Jacobian J and the weights of the fit (``weight_std``), one Gauss-Newton step
+        on the changed data gives δz = −(JᵀJ)⁻¹ Jᵀ (r'(ẑ) − r(ẑ)): how far the optimum moves.
+        The change in the residual includes the simulation's own dependence on the data (trim
+        to the recorded initial condition, measured states, wind channels).  Cost: one batched
+        sensitivity run and one simulation per entry, no new fit.
+
+        Returns
+        -------
+        ndarray, shape (len(perturbed), n_unknowns)
+            δz per entry: the aero increments, then the nuisance parameters (result's order).
+        """
+        from ._oe_sim import AerofitSimProblem
+
+        model2 = self.prepare_model(model)
+        noise = np.asarray(result.weight_std if np.size(result.weight_std) else result.noise_std, float)
+        z = np.concatenate([np.asarray(result.increment, float), np.asarray(result.nuisance, float)])
+        if not np.all(np.isfinite(z)) or not np.all(np.isfinite(noise)):
+            raise EstimationError("data_sensitivity needs a result with finite estimates and noise levels")
+
+        def fit_of(mans: Sequence[Any]) -> _Fit:
+            problem = AerofitSimProblem(model2, mans, aircraft, outputs=self.outputs, **sim_options)
+            f = _Fit(self, problem, _resolve(model2, self.estimate), model2)
+            if f.nz != z.size or f.ny != len(result.output_names):
+                raise EstimationError(f"result has {z.size} unknowns, this estimator and data give {f.nz}")
+            f.sqrt_w = 1.0 / np.broadcast_to(noise, (f.M, f.ny))
+            return f
+
+        def weighted_errors(f: _Fit, valid: list[np.ndarray]) -> list[np.ndarray]:
+            raw = f.raw_at(z, "data")
+            if raw is None:
+                raise EstimationError("the simulation diverged at the estimate on changed data: "
+                                      + "; ".join(str(d) for d in f.divergences[-3:]))
+            es = f.errors(f.with_bias(raw, z))
+            return [np.where(valid[m] & f.valid[m], es[m], 0.0) * f.sqrt_w[m] for m in range(f.M)]
+
+        f0 = fit_of(maneuvers)
+        S = f0.sensitivities(z, "data")
+        J = np.concatenate([(-S[m] * f0.sqrt_w[m][None, :, None])[f0.valid[m]] for m in range(f0.M)])
+        Hi = _inv_psd(J.T @ J)
+        e0 = weighted_errors(f0, f0.valid)
+        out = np.zeros((len(perturbed), f0.nz))
+        for k, mans in enumerate(perturbed):
+            fk = fit_of(mans)
+            if [y.shape for y in fk.y] != [y.shape for y in f0.y]:
+                raise EstimationError(f"perturbed data set {k} does not have the fitted maneuvers' samples")
+            ek = weighted_errors(fk, f0.valid)
+            d = np.concatenate([(ek[m] - e0[m])[f0.valid[m]] for m in range(f0.M)])
+            out[k] = -Hi @ (J.T @ d)
+        return out
 
 
 def _resolve_names(problem: SimulationProblem, estimate: Sequence[str | Term | Increment]) -> _AeroUnknowns:
@@ -1095,6 +1180,9 @@ class _Fit:
                                     st, float(self.problem.mach(m)), stats))
         group = {o: theil(np.concatenate(all_y[o]), np.concatenate(all_h[o])) for o in est.outputs if all_y[o]}
         noise = np.sqrt(var) if est.noise_per_maneuver else np.sqrt(var[0])
+        weight_std = np.empty(0)
+        if var_used is not None:
+            weight_std = np.sqrt(var_used) if est.noise_per_maneuver else np.sqrt(var_used[0])
         corrected = None
         if self.model is not None:
             corrected = self.model.with_theta(self.theta(z), name=f"{self.model.name}+oe")
@@ -1110,6 +1198,7 @@ class _Fit:
             status=status, message=message, iterations=nit, nfev=self.nfev, n_trajectories=self.n_traj,
             history=tuple(self.history), divergences=tuple(self.divergences), model=corrected, solver=solver,
             elapsed=time.perf_counter() - t_start, settings=est.settings(), solver_history=tuple(self.solver_history),
+            weight_std=weight_std,
         )
 
     def _covariance(self, S: list[np.ndarray], es: list[np.ndarray], var: np.ndarray,
@@ -1257,11 +1346,15 @@ class MachAverage:
     excluded: tuple[str, ...]  # results left out (not converged / parameter missing), with reason
     terms: Mapping[str, Term] = field(default_factory=dict)  # the estimated terms (new increment terms)
     birge: np.ndarray = field(default_factory=lambda: np.empty(0))  # (n_points, p) Birge ratio; NaN: one maneuver
+    # (n_points, p) σ of the same weighted mean with each maneuver's calibration uncertainty included,
+    # correlated between maneuvers of one calibration block; NaN where no member carries it
+    std_total: np.ndarray = field(default_factory=lambda: np.empty(0))
 
     def __post_init__(self) -> None:
-        if np.shape(self.birge) != np.shape(self.increment):
-            object.__setattr__(self, "birge", np.full(np.shape(self.increment), np.nan))
-        for f in ("mach", "increment", "std", "scatter", "reference", "birge"):
+        for f in ("birge", "std_total"):
+            if np.shape(getattr(self, f)) != np.shape(self.increment):
+                object.__setattr__(self, f, np.full(np.shape(self.increment), np.nan))
+        for f in ("mach", "increment", "std", "scatter", "reference", "birge", "std_total"):
             object.__setattr__(self, f, _ro(getattr(self, f)))
         object.__setattr__(self, "count", _ro(self.count, int))
 
@@ -1289,7 +1382,7 @@ class MachAverage:
                     "scatter": self.scatter[:, k].tolist(), "count": self.count[:, k].tolist(),
                     "reference": self.reference[:, k].tolist(), "ratio": self.ratio[:, k].tolist(),
                     "ratio_std": self.ratio_std[:, k].tolist(), "birge": _nan_to_none(self.birge[:, k]),
-                    "std_scaled": std_scaled[:, k].tolist()}
+                    "std_scaled": std_scaled[:, k].tolist(), "std_total": _nan_to_none(self.std_total[:, k])}
                 for k, n in enumerate(self.parameter_names)},
             "maneuvers": [list(m) for m in self.maneuvers],
             "excluded": list(self.excluded),
@@ -1402,6 +1495,12 @@ def average_by_mach(results: Sequence[Any], parameters: Sequence[str] | None = N
         Maneuvers whose Mach numbers lie within this of a point's first member form one point.
     use_colored : bool
         Weight by the colored-residual standard errors (else the Cramér–Rao ones).
+
+    ``std_total`` is the standard error of the same weighted mean when the results carry their
+    calibration's uncertainty (:func:`aerofit.estimate.oe_calibration.propagate_calibration`):
+    var = wᵀ C w / (Σw)², C = diag(σ²) + G_i C_cal G_jᵀ, the calibration part shared by two
+    maneuvers of one block through the parameters they have in common (a block's sensor errors
+    move all of its maneuvers' corrections together: averaging them does not reduce it).
     """
     usable: list[OutputErrorResult] = []
     excluded: list[str] = []
@@ -1427,6 +1526,7 @@ def average_by_mach(results: Sequence[Any], parameters: Sequence[str] | None = N
     std = np.full((P, p), np.nan)
     scat = np.full((P, p), np.nan)
     birge = np.full((P, p), np.nan)
+    std_tot = np.full((P, p), np.nan)
     cnt = np.zeros((P, p), dtype=int)
     ref = np.full((P, p), np.nan)
     machs = np.zeros(P)
@@ -1436,6 +1536,7 @@ def average_by_mach(results: Sequence[Any], parameters: Sequence[str] | None = N
         members.append(tuple(mid for r in g for mid in r.maneuver_ids))
         for k, n in enumerate(names):
             vals, sig, refs = [], [], []
+            cals: list[tuple[str, dict[str, float], np.ndarray, list[str]] | None] = []
             for r in g:
                 if n not in r.parameter_names:
                     excluded.append(f"{','.join(r.maneuver_ids)}: no parameter {n!r}")
@@ -1448,11 +1549,14 @@ def average_by_mach(results: Sequence[Any], parameters: Sequence[str] | None = N
                 vals.append(float(r.increment[j]))
                 sig.append(s)
                 refs.append(float(r.reference[j]))
+                cals.append(_calibration_row(r, j))
             if not vals:
                 continue
             w = 1.0 / np.square(sig)
             inc[i, k] = float(np.sum(w * np.array(vals)) / np.sum(w))
             std[i, k] = float(1.0 / math.sqrt(np.sum(w)))
+            if any(c is not None for c in cals):
+                std_tot[i, k] = _total_std(w, np.square(sig), cals)
             scat[i, k] = float(np.std(vals, ddof=1)) if len(vals) > 1 else math.nan
             if len(vals) > 1:
                 birge[i, k] = math.sqrt(float(np.sum(w * np.square(np.array(vals) - inc[i, k]))) / (len(vals) - 1))
@@ -1464,4 +1568,33 @@ def average_by_mach(results: Sequence[Any], parameters: Sequence[str] | None = N
             for t in r.model.terms:
                 if t.name in {n.split("[", 1)[0] for n in names}:
                     terms.setdefault(t.name, t)
-    return MachAverage(machs, names, inc, std, scat, cnt, ref, tuple(members), tuple(excluded), terms, birge)
+    return MachAverage(machs, names, inc, std, scat, cnt, ref, tuple(members), tuple(excluded), terms, birge, std_tot)
+
+
+def _calibration_row(r: OutputErrorResult, j: int) -> tuple[str, dict[str, float], np.ndarray, list[str]] | None:
+    """(block, {name: ∂increment_j/∂name}, covariance, names) of a result's propagated calibration."""
+    if not r.calibration:
+        return None
+    names = [str(n) for n in r.calibration["names"]]
+    G = np.asarray(r.calibration["sensitivity"], float)
+    return (str(r.calibration.get("block", "")), dict(zip(names, G[j].tolist(), strict=True)),
+            np.asarray(r.calibration["cov"], float), names)
+
+
+def _total_std(w: np.ndarray, var: np.ndarray, cals: Sequence[tuple[str, dict[str, float], np.ndarray, list[str]] | None]
+               ) -> float:
+    n = len(w)
+    C = np.diag(var)
+    for a in range(n):
+        for b in range(n):
+            ca, cb = cals[a], cals[b]
+            if ca is None or cb is None or (a != b and ca[0] != cb[0]):
+                continue
+            common = [x for x in ca[3] if x in cb[1]] if a != b else ca[3]
+            if not common:
+                continue
+            ia = [ca[3].index(x) for x in common]
+            ga = np.array([ca[1][x] for x in common])
+            gb = np.array([cb[1][x] for x in common])
+            C[a, b] += float(ga @ ca[2][np.ix_(ia, ia)] @ gb)
+    return float(math.sqrt(max(float(w @ C @ w), 0.0)) / np.sum(w))
