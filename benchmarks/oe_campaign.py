@@ -9,8 +9,16 @@ corrections are then averaged at each Mach point (paper Fig. 3) and scored:
 
 * truth correction of a maneuver = (truth model's local derivative) − (starting model's local
   derivative), each averaged over the maneuver's true states (``truth/coefficients``);
-* per Mach point: |averaged correction − averaged truth correction| <= 2σ (colored-residual σ of
-  the weighted mean), and the Cn_β correction rising with Mach.
+* a second truth, the *projection*: the truth model minus the starting model over the
+  maneuver's true states, regressed (least squares, with a constant) on the increments'
+  regressors -- what constant increments can represent of a truth whose structure is richer
+  (the truth's Cn has a β|β| term the equation-error structure lacks: the mean local
+  derivative and the best constant slope then differ by up to 0.003 in Cn_β).  It is the
+  definition benchmarks/ee_campaign.py uses for equation error;
+* per Mach point: |averaged correction − averaged truth correction| <= 2σ, σ of the weighted
+  mean from the colored-residual σ, scaled by the Birge ratio, and (measured data) with the
+  calibration's uncertainty propagated (``std_total``: estimate/oe_calibration.py, shared by
+  the maneuvers of a block); and the Cn_β correction rising with Mach.
 
 Input: a campaign processed through ``reconstruct`` (e.g. by benchmarks/ee_campaign.py or
 ``aerofit run``); the database is only read.  Starting model: a stored model record
@@ -33,6 +41,8 @@ import numpy as np
 from aerofit.aero.model import AeroModel, compute_variables
 from aerofit.estimate import Increment, OutputErrorEstimator, average_by_mach
 from aerofit.estimate.increments import load_model_record
+from aerofit.estimate.oe_calibration import propagate_calibration
+from aerofit.preprocess.compatibility import Calibration
 from aerofit.store.database import Database
 
 INCREMENTS = [("dCn_beta", "Cn", "beta"), ("dCn_rs", "Cn", "rshat"), ("dCn_dr", "Cn", "dr"),
@@ -53,6 +63,21 @@ def local_derivative(model: AeroModel, coef: str, variable: str, chans: dict[str
     return float(np.mean((model.evaluate(up, meta)[coef] - model.evaluate(dn, meta)[coef]) / (2 * h)))
 
 
+def projected_corrections(truth: AeroModel, start: AeroModel, terms: list[tuple[str, str, str]],
+                          chans: dict[str, np.ndarray], meta: dict[str, Any], b: float, cbar: float) -> dict[str, float]:
+    """Per coefficient, (truth − start) over the true states regressed on the increments' regressors."""
+    out: dict[str, float] = {}
+    for coef in dict.fromkeys(c for _, c, _ in terms):
+        mine = [(n, r) for n, c, r in terms if c == coef]
+        need = truth.required_variables() | start.required_variables() | {r for _, r in mine}
+        v = compute_variables(chans, b, cbar, meta, need)
+        d = truth.evaluate(v, meta)[coef] - start.evaluate(v, meta)[coef]
+        X = np.column_stack([np.ones_like(d)] + [np.asarray(v[r], float) for _, r in mine])
+        sol = np.linalg.lstsq(X, d, rcond=None)[0]
+        out.update({n: float(x) for (n, _), x in zip(mine, sol[1:], strict=True)})
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--db", required=True, type=Path)
@@ -67,6 +92,9 @@ def main() -> None:
     ap.add_argument("--data", choices=("measured", "truth"), default="measured",
                     help="fit the processed measurements (default) or the true states and controls of the same "
                          "maneuvers (truth/coefficients; isolates output error from the upstream stages)")
+    ap.add_argument("--true-gusts", action="store_true",
+                    help="with --data measured: also fly the truth's turbulence (gust_u/v/w of truth/coefficients) "
+                         "on top of the calibrated wind -- isolates what the unmodelled turbulence does to the fit")
     ap.add_argument("--six-dof", action="store_true", help="integrate all states (no measured V, α, q, θ)")
     ap.add_argument("--drop-channels", default="", help="with --data truth: channels left out (comma-separated)")
     args = ap.parse_args()
@@ -86,6 +114,12 @@ def main() -> None:
         recs = [r for r in db.list_maneuvers() if r.meta.maneuver_type in args.types
                 and (args.blocks is None or r.meta.block in args.blocks)]
         mans = [db.maneuver(r.id, "reconstruct") for r in sorted(recs, key=lambda r: r.id)]
+        cal_of: dict[str, tuple[Any, Calibration]] = {}
+        if args.data == "measured":  # for the propagation of the calibration's uncertainty
+            for m in mans:
+                rec = db.calibration_for(m.id)
+                if rec is not None and rec.payload.get("success"):
+                    cal_of[m.id] = (db.maneuver(m.id, "preprocess"), Calibration.from_dict(rec.payload))
     b, cbar = ac.geometry.b, ac.geometry.cbar
     terms = INCREMENTS[:3] if args.start in ("truth", "truth+baseline-cn") else INCREMENTS + (EXTRA if args.extra else [])
     incs = [Increment.new_term(n, c, r) for n, c, r in terms]
@@ -99,7 +133,7 @@ def main() -> None:
     else:
         sim["calibrated_wind"] = True  # fly in the calibration's wind history, as the pipeline does
 
-    results, truth_corr = [], {}
+    results, truth_corr, truth_proj = [], {}, {}
     t0 = time.perf_counter()
     for man in mans:
         df = pd.read_parquet(args.campaign / "truth" / "coefficients" / f"{man.id}.parquet")
@@ -113,8 +147,15 @@ def main() -> None:
             man = Maneuver(man.meta, TimeHistory(chans["t_rel"], keep, name=man.id))
         truth_corr[man.id] = {n: local_derivative(truth, c, r, chans, meta, b, cbar)
                               - local_derivative(start, c, r, chans, meta, b, cbar) for n, c, r in terms}
+        truth_proj[man.id] = projected_corrections(truth, start, terms, chans, meta, b, cbar)
         if args.data == "truth":
             sim["input_options"] = {"wind_ned": np.stack([chans["wind_n"], chans["wind_e"], chans["wind_d"]], axis=1)}
+        elif args.true_gusts:
+            from aerofit.store.records import Maneuver
+
+            sim["recorded_gusts"] = True
+            n = man.data.n
+            man = Maneuver(man.meta, man.data.with_channels({c: chans[c][:n] for c in ("gust_u", "gust_v", "gust_w")}))
         t1 = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
@@ -123,11 +164,22 @@ def main() -> None:
             except Exception as exc:  # noqa: BLE001 - a benchmark reports and goes on
                 print(f"{man.id}: setup failed: {exc}")
                 continue
+        t_fit = time.perf_counter() - t1
+        t_cal = 0.0
+        if man.id in cal_of and res.success:
+            t2 = time.perf_counter()
+            pre, cal = cal_of[man.id]
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                res = propagate_calibration(est, res, start, man, pre, cal, ac, **sim)
+            t_cal = time.perf_counter() - t2
         results.append(res)
-        row = "  ".join(f"{n} {res.increment[k]:+.4f}±{res.std_colored[k]:.4f} (truth {truth_corr[man.id][n]:+.4f})"
+        row = "  ".join(f"{n} {res.increment[k]:+.4f}±{res.std_colored[k]:.4f}"
+                        + (f" cal ±{res.std_calibration[k]:.4f}" if res.calibration else "")
+                        + f" (truth {truth_corr[man.id][n]:+.4f}, projection {truth_proj[man.id][n]:+.4f})"
                         for k, n in enumerate(res.parameter_names[:3]))
         print(f"{man.id:<28} M {res.mach:.2f} {'ok ' if res.success else 'NOT'} [{res.status}] "
-              f"{res.iterations:2d} it {time.perf_counter() - t1:5.1f} s  {row}", flush=True)
+              f"{res.iterations:2d} it {t_fit:5.1f} s (+{t_cal:.1f} s calibration)  {row}", flush=True)
         for d in res.divergences[:2]:
             print(f"    diverged: {d}")
     print(f"{len(results)} fits in {time.perf_counter() - t0:.0f} s")
@@ -135,22 +187,29 @@ def main() -> None:
     print("\nper Mach point (weighted mean ± σ of the mean, colored residuals; z also with σ scaled by the"
           " Birge ratio of the maneuvers' scatter) vs truth correction:")
     ok_all = True
-    within = {n: [0, 0] for n in avg.parameter_names[:3]}  # [with σ, with scaled σ]
+    sigmas = {"σ": avg.std, "Birge-scaled σ": avg.std_scaled, "σ with calibration": avg.std_total}
+    truths = {"local derivative": truth_corr, "projection": truth_proj}
+    within = {(t, s_): {n: 0 for n in avg.parameter_names[:3]} for t in truths for s_ in sigmas}
     for i, m in enumerate(avg.mach):
         ids = avg.maneuvers[i]
-        parts = []
+        print(f"  M {m:.2f} ({len(ids)}: {', '.join(ids)})")
         for k, n in enumerate(avg.parameter_names[:3]):
-            tc = float(np.mean([truth_corr[j][n] for j in ids]))
-            z = (avg.increment[i, k] - tc) / avg.std[i, k] if avg.std[i, k] > 0 else math.inf
-            zs = (avg.increment[i, k] - tc) / avg.std_scaled[i, k] if avg.std_scaled[i, k] > 0 else math.inf
-            ok_all &= abs(z) <= 2.0
-            within[n][0] += abs(z) <= 2.0
-            within[n][1] += abs(zs) <= 2.0
-            parts.append(f"{n} {avg.increment[i, k]:+.4f}±{avg.std[i, k]:.4f} (Birge {avg.birge[i, k]:.1f}) "
-                         f"truth {tc:+.4f} z {z:+.1f} scaled {zs:+.1f}")
-        print(f"  M {m:.2f} ({len(ids)}): " + "  ".join(parts))
-    print("within 2σ of truth, of " + str(avg.mach.size) + " Mach points (σ / Birge-scaled σ): "
-          + ", ".join(f"{n} {a}/{b}" for n, (a, b) in within.items()))
+            tcs = {t: float(np.mean([tr[j][n] for j in ids])) for t, tr in truths.items()}
+            zs = {}
+            for t, tc in tcs.items():
+                for s_, sig in sigmas.items():
+                    z = (avg.increment[i, k] - tc) / sig[i, k] if sig[i, k] > 0 else math.inf
+                    zs[(t, s_)] = z
+                    within[(t, s_)][n] += bool(abs(z) <= 2.0)
+            ok_all &= abs(zs[("local derivative", "σ")]) <= 2.0
+            print(f"    {n:<9} {avg.increment[i, k]:+.4f} ± {avg.std[i, k]:.4f} (Birge {avg.birge[i, k]:.1f}, "
+                  f"with calibration ± {avg.std_total[i, k]:.4f})  truth: local {tcs['local derivative']:+.4f} "
+                  f"projection {tcs['projection']:+.4f};  z local/projection: "
+                  + " ".join(f"{zs[('local derivative', s_)]:+.1f}/{zs[('projection', s_)]:+.1f}" for s_ in sigmas)
+                  + "  (σ, scaled, with calibration)")
+    print(f"within 2σ of truth, of {avg.mach.size} Mach points:")
+    for (t, s_), counts in within.items():
+        print(f"  truth {t:<17} {s_:<19} " + ", ".join(f"{n} {c}/{avg.mach.size}" for n, c in counts.items()))
     k = avg.parameter_names.index("dCn_beta")
     slope = np.polyfit(avg.mach, avg.increment[:, k], 1)[0] if avg.mach.size > 1 else math.nan
     print(f"\nwithin 2σ at every Mach point: {ok_all}; ΔCn_β trend with Mach: {slope:+.4f} per unit Mach "
