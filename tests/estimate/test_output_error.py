@@ -312,6 +312,30 @@ def test_longitudinal_only_fit_with_measured_lateral_states(aircraft):
     np.testing.assert_allclose(res2.value, [-0.8, -12.0, -1.2], rtol=1e-6)
 
 
+def test_measured_attitude_override_is_continuous_through_heading_180(aircraft):
+    # Measured θ overrides the integrated attitude at every RK4 stage.  The quaternion rebuilt
+    # from (φ, θ, ψ) changes sign where ψ passes ±180° (ψ/2 jumps by π); mixed into one RK4 step
+    # the two signs gave φ jumps of ~1e-3 rad there, and a residual that jumps when a parameter
+    # moves by 1e-6 (false convergence of the fits of the campaign's B6-07).  Flat earth, no
+    # wind: the same maneuver flown at another heading must give the same φ, β, p, r.
+    from aerofit.estimate._oe_sim import AerofitSimProblem
+
+    controls = {"dr": lambda t: doublet(t, 1.0, 1.0, 0.08), "da": lambda t: doublet(t, 4.0, 1.0, 0.06)}
+    man = make_maneuver(linear_model(), aircraft, controls, LAT_OUT, mid="hdg", T=10.0, dt=0.02,
+                        extra=["V", "alpha", "q", "theta", "psi"])
+    outs = ["phi", "beta", "p", "r", "psi"]
+    sims = {}
+    for label, psi0 in (("north", 0.0), ("south", math.pi - 0.02)):
+        psi = (np.asarray(man.data["psi"]) + psi0 + math.pi) % (2 * math.pi) - math.pi
+        m = Maneuver(man.meta, man.data.with_channels({"psi": psi}))
+        prob = AerofitSimProblem(linear_model(), [m], aircraft, outputs=outs, trim="general",
+                                 measured_states=("V", "alpha", "q", "theta"))
+        sims[label] = prob.simulate(np.asarray(prob.theta0, float)[None, :], np.array([0]), None).outputs[0]
+    south_psi = sims["south"][:, 4]
+    assert south_psi.max() > 3.1 and south_psi.min() < -3.1  # the heading passes ±180° (wrapped output)
+    np.testing.assert_allclose(sims["south"][:, :4], sims["north"][:, :4], atol=1e-9)
+
+
 def test_linear_derivative_model_with_speed_regressor_and_recorded_thrust(aircraft):
     # Body-axis derivative model with V/V0 regressors (the classic published form), thrust from
     # a recorded Fx_T channel stepping 2 kN; the estimated CX/CZ/Cm parameters change the trim,

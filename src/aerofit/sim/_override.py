@@ -58,10 +58,16 @@ def apply_override(x, u, ov, mask):  # type: ignore[no-untyped-def]
         c1, s1 = math.cos(psi / 2), math.sin(psi / 2)
         c2, s2 = math.cos(theta / 2), math.sin(theta / 2)
         c3, s3 = math.cos(phi / 2), math.sin(phi / 2)
-        q0 = c1 * c2 * c3 + s1 * s2 * s3
-        q1 = c1 * c2 * s3 - s1 * s2 * c3
-        q2 = c1 * s2 * c3 + s1 * c2 * s3
-        q3 = s1 * c2 * c3 - c1 * s2 * s3
+        n0 = c1 * c2 * c3 + s1 * s2 * s3
+        n1 = c1 * c2 * s3 - s1 * s2 * c3
+        n2 = c1 * s2 * c3 + s1 * c2 * s3
+        n3 = s1 * c2 * c3 - c1 * s2 * s3
+        # q and -q are the same attitude, but the rebuilt one flips sign where ψ passes ±180°
+        # (ψ/2 jumps by π): keep the integrated quaternion's sign, or an RK4 step that mixes
+        # stages of both signs makes the attitude jump
+        if n0 * q0 + n1 * q1 + n2 * q2 + n3 * q3 < 0.0:
+            n0, n1, n2, n3 = -n0, -n1, -n2, -n3
+        q0, q1, q2, q3 = n0, n1, n2, n3
         x[6], x[7], x[8], x[9] = q0, q1, q2, q3
     if vel:
         c11 = q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3
