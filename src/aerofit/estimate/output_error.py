@@ -439,6 +439,9 @@ class OutputErrorResult:
     # the sensor calibration's uncertainty carried into the estimates (estimate/oe_calibration.py):
     # {"block", "names", "sensitivity" (aero x calibration: d increment / d parameter), "cov"}
     calibration: Mapping[str, Any] = field(default_factory=dict)
+    # turbulence (process noise) carried into the estimates (estimate/oe_turbulence.py):
+    # {"intensity" [m/s], "scale_lengths" [m], "draws", "cov" (aero x aero)}
+    turbulence: Mapping[str, Any] = field(default_factory=dict)
     # the σ per output the last solve weighted the residuals with (1/σ²), shaped like noise_std:
     # the ML pass's R (≈ noise_std), or WLS's fixed weights; empty when unknown
     weight_std: np.ndarray = field(default_factory=lambda: np.empty(0))
@@ -459,11 +462,19 @@ class OutputErrorResult:
         return _ro(np.sqrt(np.clip(np.einsum("ij,jk,ik->i", G, C, G), 0, None)))
 
     @property
+    def std_turbulence(self) -> np.ndarray:
+        """Standard error of each aero estimate due to turbulence the fit did not model (process
+        noise, estimated by simulation: estimate/oe_turbulence.py); NaN where not propagated."""
+        if not self.turbulence:
+            return _ro(np.full(len(self.parameter_names), np.nan))
+        return _ro(np.sqrt(np.clip(np.diag(np.asarray(self.turbulence["cov"], float)), 0, None)))
+
+    @property
     def std_total(self) -> np.ndarray:
-        """√(std_colored² + std_calibration²): the estimate's standard error with the data's
-        calibration uncertainty included (std_colored where none was propagated)."""
-        sc = self.std_calibration
-        return _ro(np.where(np.isfinite(sc), np.hypot(self.std_colored, np.nan_to_num(sc)), self.std_colored))
+        """√(std_colored² + std_calibration² + std_turbulence²): the estimate's standard error with
+        the calibration's uncertainty and the turbulence included where they were propagated."""
+        extra = np.nan_to_num(self.std_calibration) ** 2 + np.nan_to_num(self.std_turbulence) ** 2
+        return _ro(np.sqrt(self.std_colored ** 2 + extra))
 
     # ---- derived -----------------------------------------------------------------------------
     @property
@@ -518,6 +529,9 @@ class OutputErrorResult:
                          "reference_name": self.reference_names[k], "ratio": float(self.ratio[k])}
             if self.calibration:
                 params[n]["std_calibration"] = float(self.std_calibration[k])
+            if self.turbulence:
+                params[n]["std_turbulence"] = float(self.std_turbulence[k])
+            if self.calibration or self.turbulence:
                 params[n]["std_total"] = float(self.std_total[k])
         nuis = {n: {"value": float(v), "std": float(s), "fixed": False}
                 for n, v, s in zip(self.nuisance_names, self.nuisance, self.nuisance_std, strict=True)}
@@ -553,6 +567,7 @@ class OutputErrorResult:
             **({"calibration": {"block": self.calibration.get("block", ""), "names": list(self.calibration["names"]),
                                 "sensitivity": np.asarray(self.calibration["sensitivity"], float).tolist()}}
                if self.calibration else {}),
+            **({"turbulence": {k: v for k, v in self.turbulence.items() if k != "cov"}} if self.turbulence else {}),
         }
 
     def to_pandas(self) -> Any:
@@ -763,8 +778,26 @@ class OutputErrorEstimator:
                                       f"{suggest(s, problem.initial_state_names)}; supported: {problem.initial_state_names}")
         return _Fit(self, problem, unk, model).run()
 
+    def simulated_outputs(self, result: OutputErrorResult, model: AeroModel, maneuvers: Sequence[Any], aircraft: Any,
+                          **sim_options: Any) -> list[np.ndarray]:
+        """The fitted outputs (n, n_y) per maneuver at *result*'s estimate (biases included), on
+        *maneuvers* -- the fitted ones, or the same with other inputs (e.g. gust channels)."""
+        from ._oe_sim import AerofitSimProblem
+
+        model2 = self.prepare_model(model)
+        problem = AerofitSimProblem(model2, maneuvers, aircraft, outputs=self.outputs, **sim_options)
+        f = _Fit(self, problem, _resolve(model2, self.estimate), model2)
+        z = np.concatenate([np.asarray(result.increment, float), np.asarray(result.nuisance, float)])
+        if z.size != f.nz:
+            raise EstimationError(f"result has {z.size} unknowns, this estimator and data give {f.nz}")
+        raw = f.raw_at(z, "simulate")
+        if raw is None:
+            raise EstimationError("the simulation diverged at the estimate: " + "; ".join(str(d) for d in f.divergences[-3:]))
+        return f.with_bias(raw, z)
+
     def data_sensitivity(self, result: OutputErrorResult, model: AeroModel, maneuvers: Sequence[Any],
-                         perturbed: Sequence[Sequence[Any]], aircraft: Any, **sim_options: Any) -> np.ndarray:
+                         perturbed: Sequence[Sequence[Any]], aircraft: Any, *, with_residuals: bool = False,
+                         **sim_options: Any) -> Any:
         """Linearized change of the estimates when the data change (errors-in-the-data propagation).
 
         *result* is this estimator's fit of *model* to *maneuvers*; each entry of *perturbed* is
@@ -779,6 +812,9 @@ class OutputErrorEstimator:
         -------
         ndarray, shape (len(perturbed), n_unknowns)
             δz per entry: the aero increments, then the nuisance parameters (result's order).
+            With *with_residuals*, also per entry and maneuver the change of the residual
+            (measured − simulated) after the step, (n, n_y), NaN where a sample is missing:
+            what of the data change the re-fitted model does not absorb.
         """
         from ._oe_sim import AerofitSimProblem
 
@@ -810,6 +846,7 @@ class OutputErrorEstimator:
         Hi = _inv_psd(J.T @ J)
         e0 = weighted_errors(f0, f0.valid)
         out = np.zeros((len(perturbed), f0.nz))
+        post: list[list[np.ndarray]] = []
         for k, mans in enumerate(perturbed):
             fk = fit_of(mans)
             if [y.shape for y in fk.y] != [y.shape for y in f0.y]:
@@ -817,7 +854,10 @@ class OutputErrorEstimator:
             ek = weighted_errors(fk, f0.valid)
             d = np.concatenate([(ek[m] - e0[m])[f0.valid[m]] for m in range(f0.M)])
             out[k] = -Hi @ (J.T @ d)
-        return out
+            if with_residuals:
+                post.append([np.where(f0.valid[m], (ek[m] - e0[m]) / f0.sqrt_w[m] - S[m] @ out[k], np.nan)
+                             for m in range(f0.M)])
+        return (out, post) if with_residuals else out
 
 
 def _resolve_names(problem: SimulationProblem, estimate: Sequence[str | Term | Increment]) -> _AeroUnknowns:
@@ -1346,8 +1386,8 @@ class MachAverage:
     excluded: tuple[str, ...]  # results left out (not converged / parameter missing), with reason
     terms: Mapping[str, Term] = field(default_factory=dict)  # the estimated terms (new increment terms)
     birge: np.ndarray = field(default_factory=lambda: np.empty(0))  # (n_points, p) Birge ratio; NaN: one maneuver
-    # (n_points, p) σ of the same weighted mean with each maneuver's calibration uncertainty included,
-    # correlated between maneuvers of one calibration block; NaN where no member carries it
+    # (n_points, p) σ of the same weighted mean with each maneuver's calibration uncertainty (correlated
+    # between maneuvers of one calibration block) and turbulence included; NaN where no member carries them
     std_total: np.ndarray = field(default_factory=lambda: np.empty(0))
 
     def __post_init__(self) -> None:
@@ -1497,10 +1537,12 @@ def average_by_mach(results: Sequence[Any], parameters: Sequence[str] | None = N
         Weight by the colored-residual standard errors (else the Cramér–Rao ones).
 
     ``std_total`` is the standard error of the same weighted mean when the results carry their
-    calibration's uncertainty (:func:`aerofit.estimate.oe_calibration.propagate_calibration`):
-    var = wᵀ C w / (Σw)², C = diag(σ²) + G_i C_cal G_jᵀ, the calibration part shared by two
-    maneuvers of one block through the parameters they have in common (a block's sensor errors
-    move all of its maneuvers' corrections together: averaging them does not reduce it).
+    calibration's uncertainty (:func:`aerofit.estimate.oe_calibration.propagate_calibration`)
+    or the turbulence's (:func:`aerofit.estimate.oe_turbulence.propagate_turbulence`):
+    var = wᵀ C w / (Σw)², C = diag(σ² + σ_turb²) + G_i C_cal G_jᵀ, the calibration part shared by
+    two maneuvers of one block through the parameters they have in common (a block's sensor
+    errors move all of its maneuvers' corrections together: averaging them does not reduce it),
+    the turbulence part independent between maneuvers.
     """
     usable: list[OutputErrorResult] = []
     excluded: list[str] = []
@@ -1537,6 +1579,7 @@ def average_by_mach(results: Sequence[Any], parameters: Sequence[str] | None = N
         for k, n in enumerate(names):
             vals, sig, refs = [], [], []
             cals: list[tuple[str, dict[str, float], np.ndarray, list[str]] | None] = []
+            turb: list[float] = []  # σ from turbulence: a different realization in every maneuver
             for r in g:
                 if n not in r.parameter_names:
                     excluded.append(f"{','.join(r.maneuver_ids)}: no parameter {n!r}")
@@ -1550,13 +1593,14 @@ def average_by_mach(results: Sequence[Any], parameters: Sequence[str] | None = N
                 sig.append(s)
                 refs.append(float(r.reference[j]))
                 cals.append(_calibration_row(r, j))
+                turb.append(float(r.std_turbulence[j]) if r.turbulence else math.nan)
             if not vals:
                 continue
             w = 1.0 / np.square(sig)
             inc[i, k] = float(np.sum(w * np.array(vals)) / np.sum(w))
             std[i, k] = float(1.0 / math.sqrt(np.sum(w)))
-            if any(c is not None for c in cals):
-                std_tot[i, k] = _total_std(w, np.square(sig), cals)
+            if any(c is not None for c in cals) or np.isfinite(turb).any():
+                std_tot[i, k] = _total_std(w, np.square(sig) + np.nan_to_num(np.square(turb)), cals)
             scat[i, k] = float(np.std(vals, ddof=1)) if len(vals) > 1 else math.nan
             if len(vals) > 1:
                 birge[i, k] = math.sqrt(float(np.sum(w * np.square(np.array(vals) - inc[i, k]))) / (len(vals) - 1))

@@ -145,8 +145,9 @@ class TimeHistory(Mapping[str, np.ndarray]):
     def channels(self) -> dict[str, Channel]:
         return dict(self._channels)
 
-    def with_channels(self, new: Mapping[str, Channel], name: str | None = None) -> TimeHistory:
-        """A new history with channels added or replaced (the original is unchanged)."""
+    def with_channels(self, new: Mapping[str, Channel | np.ndarray], name: str | None = None) -> TimeHistory:
+        """A new history with channels added or replaced (the original is unchanged); plain arrays
+        become channels as in the constructor."""
         merged: dict[str, Channel | np.ndarray] = dict(self._channels)
         merged.update(new)
         return TimeHistory(self.t, merged, name=self.name if name is None else name)
