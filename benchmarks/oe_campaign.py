@@ -18,7 +18,9 @@ corrections are then averaged at each Mach point (paper Fig. 3) and scored:
 * per Mach point: |averaged correction − averaged truth correction| <= 2σ, σ of the weighted
   mean from the colored-residual σ, scaled by the Birge ratio, and (measured data) with the
   calibration's uncertainty propagated (``std_total``: estimate/oe_calibration.py, shared by
-  the maneuvers of a block); and the Cn_β correction rising with Mach.
+  the maneuvers of a block) and the turbulence the fit does not model (``std_total`` again:
+  estimate/oe_turbulence.py, intensity from each fit's residuals, printed beside the campaign's
+  truth); and the Cn_β correction rising with Mach.
 
 Input: a campaign processed through ``reconstruct`` (e.g. by benchmarks/ee_campaign.py or
 ``aerofit run``); the database is only read.  Starting model: a stored model record
@@ -42,6 +44,7 @@ from aerofit.aero.model import AeroModel, compute_variables
 from aerofit.estimate import Increment, OutputErrorEstimator, average_by_mach
 from aerofit.estimate.increments import load_model_record
 from aerofit.estimate.oe_calibration import propagate_calibration
+from aerofit.estimate.oe_turbulence import propagate_turbulence
 from aerofit.preprocess.compatibility import Calibration
 from aerofit.store.database import Database
 
@@ -95,6 +98,7 @@ def main() -> None:
     ap.add_argument("--true-gusts", action="store_true",
                     help="with --data measured: also fly the truth's turbulence (gust_u/v/w of truth/coefficients) "
                          "on top of the calibrated wind -- isolates what the unmodelled turbulence does to the fit")
+    ap.add_argument("--draws", type=int, default=30, help="gust histories per maneuver for the turbulence σ")
     ap.add_argument("--six-dof", action="store_true", help="integrate all states (no measured V, α, q, θ)")
     ap.add_argument("--drop-channels", default="", help="with --data truth: channels left out (comma-separated)")
     args = ap.parse_args()
@@ -172,14 +176,24 @@ def main() -> None:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)
                 res = propagate_calibration(est, res, start, man, pre, cal, ac, **sim)
+                if not args.true_gusts:  # the turbulence the fit does not model (intensity from its residuals)
+                    res = propagate_turbulence(est, res, start, man, ac, draws=args.draws, **sim)
             t_cal = time.perf_counter() - t2
         results.append(res)
+        if res.turbulence:
+            import json
+
+            block = man.meta.block
+            tsig = json.loads((args.campaign / "truth" / "winds.json").read_text())["blocks"].get(block, {})
+            print(f"    turbulence σ from the residuals {res.turbulence['intensity']:.3f} m/s "
+                  f"(truth {tsig.get('turbulence_sigma', math.nan):.3f})")
         row = "  ".join(f"{n} {res.increment[k]:+.4f}±{res.std_colored[k]:.4f}"
                         + (f" cal ±{res.std_calibration[k]:.4f}" if res.calibration else "")
+                        + (f" turb ±{res.std_turbulence[k]:.4f}" if res.turbulence else "")
                         + f" (truth {truth_corr[man.id][n]:+.4f}, projection {truth_proj[man.id][n]:+.4f})"
                         for k, n in enumerate(res.parameter_names[:3]))
         print(f"{man.id:<28} M {res.mach:.2f} {'ok ' if res.success else 'NOT'} [{res.status}] "
-              f"{res.iterations:2d} it {t_fit:5.1f} s (+{t_cal:.1f} s calibration)  {row}", flush=True)
+              f"{res.iterations:2d} it {t_fit:5.1f} s (+{t_cal:.1f} s calibration, turbulence)  {row}", flush=True)
         for d in res.divergences[:2]:
             print(f"    diverged: {d}")
     print(f"{len(results)} fits in {time.perf_counter() - t0:.0f} s")
@@ -187,7 +201,7 @@ def main() -> None:
     print("\nper Mach point (weighted mean ± σ of the mean, colored residuals; z also with σ scaled by the"
           " Birge ratio of the maneuvers' scatter) vs truth correction:")
     ok_all = True
-    sigmas = {"σ": avg.std, "Birge-scaled σ": avg.std_scaled, "σ with calibration": avg.std_total}
+    sigmas = {"σ": avg.std, "Birge-scaled σ": avg.std_scaled, "σ total": avg.std_total}
     truths = {"local derivative": truth_corr, "projection": truth_proj}
     within = {(t, s_): {n: 0 for n in avg.parameter_names[:3]} for t in truths for s_ in sigmas}
     for i, m in enumerate(avg.mach):
@@ -203,10 +217,10 @@ def main() -> None:
                     within[(t, s_)][n] += bool(abs(z) <= 2.0)
             ok_all &= abs(zs[("local derivative", "σ")]) <= 2.0
             print(f"    {n:<9} {avg.increment[i, k]:+.4f} ± {avg.std[i, k]:.4f} (Birge {avg.birge[i, k]:.1f}, "
-                  f"with calibration ± {avg.std_total[i, k]:.4f})  truth: local {tcs['local derivative']:+.4f} "
+                  f"total ± {avg.std_total[i, k]:.4f})  truth: local {tcs['local derivative']:+.4f} "
                   f"projection {tcs['projection']:+.4f};  z local/projection: "
                   + " ".join(f"{zs[('local derivative', s_)]:+.1f}/{zs[('projection', s_)]:+.1f}" for s_ in sigmas)
-                  + "  (σ, scaled, with calibration)")
+                  + "  (σ, scaled, total)")
     print(f"within 2σ of truth, of {avg.mach.size} Mach points:")
     for (t, s_), counts in within.items():
         print(f"  truth {t:<17} {s_:<19} " + ", ".join(f"{n} {c}/{avg.mach.size}" for n, c in counts.items()))
