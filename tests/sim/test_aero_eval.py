@@ -4,7 +4,8 @@
 (docs/AERO_INTERFACE.md) without allocations, with the spline bases contracted with theta per
 trajectory (``contract_theta``); both must give the same coefficients to rounding, for random
 variables over (and beyond) the knot ranges, random parameters, every configuration's mask,
-and the α̇ update must equal a full evaluation.
+and the α̇ update must equal a full evaluation.  A ``LinearAero`` runs as the term model
+``linear_term_aero``: it must give the affine formula itself (``linear_coefficients``).
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ from numba import njit
 from aerofit.aero.compiled import eval_body_coefficients
 from aerofit.campaign import s3b
 from aerofit.sim._aero import (
+    COEFFICIENTS,
+    LinearAero,
     TermAero,
     _locate,
     contract_theta,
@@ -22,6 +25,8 @@ from aerofit.sim._aero import (
     eval_plan_rates,
     eval_term_aero,
     eval_term_aero_rates,
+    linear_coefficients,
+    linear_term_aero,
     make_plan,
     term_aero,
 )
@@ -29,12 +34,8 @@ from aerofit.sim._layout import N_VAR, V_ADOT, V_BDOT, VARIABLES
 
 
 @njit(cache=True)
-def _both(X, theta, thc, active, ca, ta):  # type: ignore[no-untyped-def]
+def _plan_all(X, theta, active, ta):  # type: ignore[no-untyped-def]
     n = X.shape[0]
-    ref = np.empty((n, 6))
-    raw = np.empty((n, 6))
-    con = np.empty((n, 6))
-    upd = np.empty((n, 6))
     pln = np.empty((n, 6))
     pup = np.empty((n, 6))
     o = np.empty(6)
@@ -51,6 +52,19 @@ def _both(X, theta, thc, active, ca, ta):  # type: ignore[no-untyped-def]
         x[V_BDOT] = b
         eval_plan_rates(x, plan, active, ta, o)
         pup[i] = o
+    return pln, pup
+
+
+@njit(cache=True)
+def _both(X, theta, thc, active, ca, ta):  # type: ignore[no-untyped-def]
+    n = X.shape[0]
+    ref = np.empty((n, 6))
+    raw = np.empty((n, 6))
+    con = np.empty((n, 6))
+    upd = np.empty((n, 6))
+    o = np.empty(6)
+    pln, pup = _plan_all(X, theta, active, ta)
+    for i in range(n):
         x = X[i].copy()
         eval_body_coefficients(x, theta, active, ca, o)
         ref[i] = o
@@ -130,3 +144,33 @@ def test_interval_table_equals_the_search():
         s, _ = _locate_all(ta, 0, np.array([np.nan]))
         assert 0 <= s[0] <= ta.g_nk[0] - 2  # NaN stays in range (the state check reports it)
     assert n_groups >= 3
+
+
+def test_linear_model_runs_as_terms():
+    """The linear model's term form: term p is parameter p (its name, coefficient and variable),
+    its plan gives the affine formula bitwise (finite variables), the α̇ update to rounding, and
+    masking a term is zeroing its parameter."""
+    ta = linear_term_aero()
+    P = LinearAero.n_params()
+    assert isinstance(ta, TermAero) and ta.n_theta == P and ta.t_slot.shape[0] == P
+    for p, name in enumerate(LinearAero.parameter_names()):
+        coef, var = name.split("_", 1)
+        assert ta.t_slot[p] == COEFFICIENTS.index(coef) and ta.t_poff[p] == p
+        assert ta.t_rvar[p] == (-1 if var == "0" else VARIABLES.index(var)) and ta.t_rcoef[p] == 1.0
+        assert ta.t_rate[p] == (var in ("adothat", "bdothat"))
+    assert ta.force_mode == 0 and ta.moment_mode == 0 and np.all(ta.t_kind == 0)
+    rng = np.random.default_rng(11)
+    X = rng.uniform(-0.5, 0.5, (300, N_VAR))
+    X[:, VARIABLES.index("V")] = rng.uniform(60, 220, X.shape[0])
+    theta = rng.standard_normal(P) * (rng.uniform(size=P) < 0.6)
+    theta[1 + VARIABLES.index("mach")::N_VAR + 1] = 0.0  # a variable no coefficient uses
+    active = np.ones(P, dtype=np.bool_)
+    ref = np.array([linear_coefficients(x, theta) for x in X])
+    pln, pup = _plan_all(X, theta, active, ta)
+    np.testing.assert_array_equal(pln, ref)
+    np.testing.assert_allclose(pup, ref, rtol=0, atol=1e-12 * np.max(np.abs(ref)))
+    off = rng.uniform(size=P) < 0.3
+    pln_m, _ = _plan_all(X, theta, ~off, ta)
+    np.testing.assert_array_equal(pln_m, np.array([linear_coefficients(x, np.where(off, 0.0, theta)) for x in X]))
+    zero, _ = _plan_all(X, np.zeros(P), active, ta)  # the JSBSim check's "no aerodynamics"
+    np.testing.assert_array_equal(zero, 0.0)

@@ -1,25 +1,34 @@
-"""Force-model abstraction for the aerodynamic coefficients inside the compiled kernels.
+"""The aerodynamic model inside the compiled kernels: one representation, :class:`TermAero`.
 
-The kernels call :func:`aero_eval` ``(x, plan, active, ca, out, cos_a, sin_a)``, with ``plan``
-made once per trajectory by :func:`prepare_theta` ``(theta, active, ca)``; numba picks the
-implementation from the type of ``ca`` at compile time, so a new model representation plugs
-in without touching the equations of motion:
+The kernels know a single model type: they make an evaluation plan once per trajectory with
+:func:`make_plan` ``(theta, active, ca)`` and call :func:`plan_eval`
+``(x, plan, active, ca, out, cos_a, sin_a)`` (inlined into the derivative) at every stage.
+Every other representation is converted to a :class:`TermAero` in Python before it reaches
+them (:attr:`aerofit.sim.model.SimModel.ca`): the kernels then compile one aero evaluation,
+inlined by direct calls, where a dispatch on the type of ``ca`` (``numba.extending.overload``)
+inlined into the large derivative made the first simulation on an empty cache compile about
+15 % longer (82 -> 70 s on the loaded shared 2-core machine).
 
-* :class:`LinearAero` -- body-axis coefficients affine in the variables,
-  ``C_i = theta[i*(NV+1)] + sum_j theta[i*(NV+1)+1+j] x_j``: a stability-derivative model, and
-  with ``theta = 0`` "no aerodynamics" (used by the JSBSim check, which feeds total forces).
 * :class:`TermAero` -- the term/spline models of DESIGN.md §6: the arrays of
   ``aerofit.aero.model.CompiledAero`` (docs/AERO_INTERFACE.md) plus a per-term index of its
   monomials and a flag for terms that use ``adothat``/``bdothat``, evaluated without any
-  allocation (the simulator calls the model 4-8 times per RK4 step per trajectory).  It gives
-  the values of ``aerofit.aero.compiled.eval_body_coefficients`` (tests/sim check this).
-  Per trajectory, :func:`make_plan` folds theta, the mask and the constant factors of the
-  regressors into a short list (a dense linear part, then one interval cubic per spline term,
-  terms on the same knots sharing one interval look-up by table instead of search); terms it
-  cannot fold run through the general per-term code (:func:`eval_term_aero`'s).
-* ``CompiledAero`` itself is still accepted and runs through the aero package's kernel.
+  allocation (the simulator calls the model 4-8 times per RK4 step per trajectory); built by
+  :func:`term_aero`.  It gives the values of ``aerofit.aero.compiled.eval_body_coefficients``
+  (tests/sim check this).  Per trajectory, :func:`make_plan` folds theta, the mask and the
+  constant factors of the regressors into a short list (a dense linear part, then one interval
+  cubic per spline term, terms on the same knots sharing one interval look-up by table instead
+  of search); terms it cannot fold run through the general per-term code
+  (:func:`eval_term_aero`'s).
+* :class:`LinearAero` -- body-axis coefficients affine in the variables,
+  ``C_i = theta[i*(NV+1)] + sum_j theta[i*(NV+1)+1+j] x_j``: a stability-derivative model, and
+  with ``theta = 0`` "no aerodynamics" (used by the JSBSim check, which feeds total forces).
+  It runs as :func:`linear_term_aero`: a :class:`TermAero` of 6 (NV+1) body-axis terms, term
+  p = parameter p (a constant, or ``theta[p]`` times one variable), so theta keeps its layout
+  and the mask has one entry per parameter.  For finite variables the plan gives
+  :func:`linear_coefficients` exactly (both sum the terms in the order of the variables; a
+  variable whose six weights are zero adds nothing).
 
-:func:`aero_eval_rates` is the α̇ pass of :mod:`aerofit.sim.eom`: *out* holds the model's
+:func:`plan_eval_rates` is the α̇ pass of :mod:`aerofit.sim.eom`: *out* holds the model's
 value with ``adothat = bdothat = 0`` and the variables now carry their values; only the terms
 that use them are evaluated again.
 
@@ -33,28 +42,27 @@ from collections.abc import Mapping
 from typing import Any, NamedTuple
 
 import numpy as np
-from numba import njit, types
-from numba.extending import overload
+from numba import njit
 
-from ..errors import ModelSpecError, suggest
+from ..errors import ModelSpecError, SimulationError, suggest
 from ._layout import N_VAR, V_ADOT, V_BDOT, VARIABLES
 
 COEFFICIENTS = ("CX", "CY", "CZ", "Cl", "Cm", "Cn")
 
 _CompiledAero: Any
-_eval_term_model: Any
-try:  # the term-model kernel (aerofit.aero); optional so the simulator works without it
+try:  # the term models (aerofit.aero); optional so the simulator works without it
     from ..aero.compiled import CompiledAero as _CompiledAero
-    from ..aero.compiled import eval_body_coefficients as _eval_term_model
 except ImportError:  # pragma: no cover - depends on the aero package being present
     _CompiledAero = None
-    _eval_term_model = None
 
 
 class LinearAero(NamedTuple):
-    """Affine body-axis coefficient model; its parameters live in ``theta`` (see module doc)."""
+    """Affine body-axis coefficient model; its parameters live in ``theta`` (see module doc).
 
-    tag: np.ndarray  # float64[1]; numba needs an array-typed field to type the tuple
+    A marker for :class:`~aerofit.sim.model.SimModel`: the kernels run it as
+    :func:`linear_term_aero`."""
+
+    tag: np.ndarray  # float64[1], unused (kept so that existing constructions still work)
 
     @staticmethod
     def n_params() -> int:
@@ -91,6 +99,16 @@ class LinearAero(NamedTuple):
 
 def linear_aero() -> LinearAero:
     return LinearAero(np.zeros(1))
+
+
+def linear_coefficients(x: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """Body-axis CX CY CZ Cl Cm Cn of a :class:`LinearAero` at variables *x* (N_VAR,) [NumPy;
+    the reference its :func:`linear_term_aero` form is tested against]."""
+    th = np.asarray(theta, dtype=float).reshape(6, N_VAR + 1)
+    out = th[:, 0].copy()
+    for j in range(N_VAR):  # the plan's order of summation
+        out += th[:, 1 + j] * x[j]
+    return out
 
 
 class TermAero(NamedTuple):
@@ -135,16 +153,56 @@ _CA_FIELDS = ("force_mode", "moment_mode", "t_slot", "t_poff", "t_dim_var", "t_n
               "m_term", "m_coef", "m_atoms")
 
 
-def term_aero(ca: Any) -> Any:
+def term_aero(ca: Any, n_theta: int | None = None) -> TermAero:
     """The simulator's form of a ``CompiledAero`` (``AeroModel.compile()``).
 
-    Falls back to *ca* itself (evaluated by the aero package's kernel) when its fields are not
-    the ones this module was written for.
+    *n_theta* is the length of the model's parameter vector when it has parameters no term
+    reads (default: the number the terms read).
     """
-    if tuple(getattr(ca, "_fields", ())) != _CA_FIELDS:
-        return ca
-    from ..aero.model import NV
+    fields = tuple(getattr(ca, "_fields", ()))
+    if fields != _CA_FIELDS:
+        raise SimulationError(f"cannot simulate a compiled aero model with fields {fields}; the simulator "
+                              f"expects aerofit.aero.compiled.CompiledAero's {_CA_FIELDS}")
+    ta = _term_aero(ca)
+    if n_theta is not None and n_theta != ta.n_theta:
+        if n_theta < ta.n_theta:
+            raise SimulationError(f"the aero model has {n_theta} parameters but its terms read {ta.n_theta}")
+        ta = ta._replace(n_theta=int(n_theta))
+    return ta
 
+
+def linear_term_aero() -> TermAero:
+    """A :class:`LinearAero` as a :class:`TermAero` (see module doc): term p = i (N_VAR+1) + k
+    adds ``theta[p]`` (k = 0) or ``theta[p] * x[k-1]`` to body-axis coefficient i."""
+    T = 6 * (N_VAR + 1)
+    k = np.arange(T) % (N_VAR + 1)
+    m_atoms = np.where(k == 0, -1, k - 1).astype(np.int64)[:, None]  # function 0 (x) of variable k-1
+    ca = _LinearCompiled(
+        force_mode=0, moment_mode=0, t_slot=np.arange(T) // (N_VAR + 1), t_poff=np.arange(T),
+        t_dim_var=-np.ones((T, 2), dtype=np.int64), t_nk=np.ones((T, 2), dtype=np.int64), knots=np.zeros((T, 2, 1)),
+        poly=np.zeros((T, 2, 0, 4, 1)), m_term=np.arange(T), m_coef=np.ones(T), m_atoms=m_atoms,
+    )
+    return _term_aero(ca)
+
+
+class _LinearCompiled(NamedTuple):
+    """The ``CompiledAero`` fields :func:`linear_term_aero` hands to :func:`_term_aero`."""
+
+    force_mode: int
+    moment_mode: int
+    t_slot: np.ndarray
+    t_poff: np.ndarray
+    t_dim_var: np.ndarray
+    t_nk: np.ndarray
+    knots: np.ndarray
+    poly: np.ndarray
+    m_term: np.ndarray
+    m_coef: np.ndarray
+    m_atoms: np.ndarray
+
+
+def _term_aero(ca: Any) -> TermAero:
+    NV = N_VAR  # atom codes are func * NV + var, NV = len(aerofit.aero.model.VARIABLES) (tests/sim check)
     T = int(ca.t_slot.shape[0])
     order = np.argsort(ca.m_term, kind="stable")
     m_term = np.asarray(ca.m_term)[order]
@@ -171,7 +229,7 @@ def term_aero(ca: Any) -> Any:
         elif len(codes) == 1 and codes[0] // NV == 0:
             t_rvar[i], t_rcoef[i] = codes[0] % NV, m_coef_sorted[m]
     # one-dimensional spline terms: per interval, the basis polynomials contracted with theta
-    # (see prepare_theta) -- one cubic per evaluation instead of K
+    # (see contract_theta) -- one cubic per evaluation instead of K
     dv, nk = np.asarray(ca.t_dim_var), np.asarray(ca.t_nk)
     t_coff = -np.ones(T, dtype=np.int64)
     t_cdim = np.zeros(T, dtype=np.int64)
@@ -735,7 +793,10 @@ def _monomials(x, ca, i):  # type: ignore[no-untyped-def]
 
 @njit(cache=True, error_model="numpy", nogil=True)
 def _general(x, thc, active, ca, idx, rates):  # type: ignore[no-untyped-def]
-    """Slot sums of the general terms *idx* (a call of its own: rare, and large)."""
+    """Slot sums of the general terms *idx* (a call of its own: rare, and large).
+
+    Callers pass *rates* as a run-time value, not a constant: numba compiles a function once
+    per literal argument, and each copy of this one costs seconds of compiling."""
     return _accumulate(x, thc, active, ca, idx, rates)
 
 
@@ -800,7 +861,7 @@ def plan_eval(x, plan, active, ca, out, cs, sn):  # type: ignore[no-untyped-def]
     if ngen > 0:
         r += 5 * pi[_H_NRENT]
         thc = pf[pi[_H_THC]:pi[_H_THC] + pi[_H_NTHC]]
-        g0, g1, g2, g3, g4, g5 = _general(x, thc, active, ca, pi[r:r + ngen], False)
+        g0, g1, g2, g3, g4, g5 = _general(x, thc, active, ca, pi[r:r + ngen], ngen < 0)  # False (see _general)
         out[0] += g0
         out[1] += g1
         out[2] += g2
@@ -845,7 +906,7 @@ def plan_eval_rates(x, plan, active, ca, out, cs, sn):  # type: ignore[no-untype
     if ngenr > 0:
         r += pi[_H_NGEN]
         thc = pf[pi[_H_THC]:pi[_H_THC] + pi[_H_NTHC]]
-        g0, g1, g2, g3, g4, g5 = _general(x, thc, active, ca, pi[r:r + ngenr], True)
+        g0, g1, g2, g3, g4, g5 = _general(x, thc, active, ca, pi[r:r + ngenr], ngenr > 0)  # True (see _general)
         c0 += g0
         c1 += g1
         c2 += g2
@@ -865,93 +926,3 @@ def eval_plan(x, plan, active, ca, out):  # type: ignore[no-untyped-def]
 def eval_plan_rates(x, plan, active, ca, out):  # type: ignore[no-untyped-def]
     """:func:`plan_eval_rates` as a function of its own (tests)."""
     plan_eval_rates(x, plan, active, ca, out, math.cos(x[0]), math.sin(x[0]))
-
-
-@njit(cache=True, error_model="numpy", nogil=True)
-def eval_linear(x, theta, out):  # type: ignore[no-untyped-def]
-    """Body-axis coefficients of a :class:`LinearAero` (a function of its own: inlined into the
-    parallel batch loop, its accumulator loop trips numba's IR checks)."""
-    nv = x.shape[0]
-    s = nv + 1
-    # six independent accumulators: no serial dependency between coefficients
-    c0, c1, c2 = theta[0], theta[s], theta[2 * s]
-    c3, c4, c5 = theta[3 * s], theta[4 * s], theta[5 * s]
-    for j in range(nv):
-        xj = x[j]
-        c0 += theta[1 + j] * xj
-        c1 += theta[s + 1 + j] * xj
-        c2 += theta[2 * s + 1 + j] * xj
-        c3 += theta[3 * s + 1 + j] * xj
-        c4 += theta[4 * s + 1 + j] * xj
-        c5 += theta[5 * s + 1 + j] * xj
-    out[0] = c0
-    out[1] = c1
-    out[2] = c2
-    out[3] = c3
-    out[4] = c4
-    out[5] = c5
-
-
-def aero_eval(x, plan, active, ca, out, cos_a, sin_a):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Compiled dispatch target; only callable from numba code.  *plan* is :func:`prepare_theta`'s."""
-    raise NotImplementedError("aero_eval is only available inside numba-compiled code")
-
-
-def aero_eval_rates(x, plan, active, ca, out, cos_a, sin_a):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Compiled dispatch target (the α̇ pass, see module doc); only callable from numba code."""
-    raise NotImplementedError("aero_eval_rates is only available inside numba-compiled code")
-
-
-def prepare_theta(theta, active, ca):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Compiled dispatch target: what the kernels evaluate *ca* with, made once per trajectory:
-    a pair (float64 array, int64 array) -- :func:`make_plan` for a :class:`TermAero`, else
-    (theta, empty)."""
-    raise NotImplementedError("prepare_theta is only available inside numba-compiled code")
-
-
-def _is_class(ca: types.Type, cls: object) -> bool:
-    return cls is not None and isinstance(ca, types.BaseNamedTuple) and getattr(ca, "instance_class", None) is cls
-
-
-@overload(aero_eval, inline="always")
-def _aero_eval_overload(x, plan, active, ca, out, cos_a, sin_a):  # type: ignore[no-untyped-def]
-    if _is_class(ca, LinearAero):
-        def impl_linear(x, plan, active, ca, out, cos_a, sin_a):  # type: ignore[no-untyped-def]
-            eval_linear(x, plan[0], out)
-        return impl_linear
-    if _is_class(ca, TermAero):
-        def impl_fast(x, plan, active, ca, out, cos_a, sin_a):  # type: ignore[no-untyped-def]
-            plan_eval(x, plan, active, ca, out, cos_a, sin_a)
-        return impl_fast
-    if _is_class(ca, _CompiledAero):
-        fn = _eval_term_model
-
-        def impl_term(x, plan, active, ca, out, cos_a, sin_a):  # type: ignore[no-untyped-def]
-            fn(x, plan[0], active, ca, out)
-        return impl_term
-    return None
-
-
-@overload(aero_eval_rates, inline="always")
-def _aero_eval_rates_overload(x, plan, active, ca, out, cos_a, sin_a):  # type: ignore[no-untyped-def]
-    if _is_class(ca, TermAero):
-        def impl_fast(x, plan, active, ca, out, cos_a, sin_a):  # type: ignore[no-untyped-def]
-            plan_eval_rates(x, plan, active, ca, out, cos_a, sin_a)
-        return impl_fast
-
-    # other models: evaluate again in full
-    def impl_full(x, plan, active, ca, out, cos_a, sin_a):  # type: ignore[no-untyped-def]
-        aero_eval(x, plan, active, ca, out, cos_a, sin_a)
-    return impl_full
-
-
-@overload(prepare_theta, inline="always")
-def _prepare_theta_overload(theta, active, ca):  # type: ignore[no-untyped-def]
-    if _is_class(ca, TermAero):
-        def impl_plan(theta, active, ca):  # type: ignore[no-untyped-def]
-            return make_plan(theta, active, ca)
-        return impl_plan
-
-    def impl_same(theta, active, ca):  # type: ignore[no-untyped-def]
-        return theta, np.empty(0, dtype=np.int64)
-    return impl_same

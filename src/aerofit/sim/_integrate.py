@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from ._aero import prepare_theta
+from ._aero import make_plan
 from ._layout import (
     A_ALPHA,
     A_BETA,
@@ -40,7 +40,6 @@ from .sensors import sensor_outputs
 
 _JIT: dict[str, Any] = dict(cache=True, error_model="numpy", nogil=True)
 _INL: dict[str, Any] = dict(inline="always", **_JIT)
-
 
 @njit(**_INL)
 def interp_inputs(U, k, f, n, dt, u, ud):  # type: ignore[no-untyped-def]
@@ -92,7 +91,7 @@ def run_core(x0, U, OV, mask, n, dt, nsub, plan, active, ca, ac, g_n1, g_mach, g
     a minute of compiling on a fresh install.  One call site for the derivative: stage 0 of
     the first sub-step at sample k is also the output evaluation at t_k.
 
-    *plan* is :func:`prepare_theta`'s.  State override (:mod:`aerofit.sim._override`): where any
+    *plan* is :func:`~aerofit.sim._aero.make_plan`'s.  State override (:mod:`aerofit.sim._override`): where any
     entry of *mask* is set, the masked quantities of ``OV`` (n, N_OV) are written into the state
     at every step start and every RK4 stage; otherwise ``OV`` is not read.  A non-empty *deriv*
     (N_STATE + N_AUX) asks for the derivative at sample 0 only (*n* = 1, ``U`` two rows: the
@@ -245,7 +244,7 @@ def run_batch_serial(X0, U, OV, mask, nsamp, dt, which, nsub, theta, active, ca,
     """
     for b in range(X0.shape[0]):
         m = which[b]
-        plan = prepare_theta(theta[b], active[b], ca)
+        plan = make_plan(theta[b], active[b], ca)
         st, kf = run_core(X0[b], U[m], OV[m], mask, nsamp[m], dt[m], nsub, plan, active[b], ca, ac,
                           g_n1, g_mach, g_alt, table, states[b], outputs[b], deriv[b])
         status[b] = st
@@ -254,9 +253,9 @@ def run_batch_serial(X0, U, OV, mask, nsamp, dt, which, nsub, theta, active, ca,
 
 @njit(**_JIT)
 def prepare(theta, active, ca):  # type: ignore[no-untyped-def]
-    """The aero model's plan for (theta, active) (:func:`aerofit.sim._aero.prepare_theta`), for
+    """The aero model's plan for (theta, active) (:func:`aerofit.sim._aero.make_plan`), for
     callers that evaluate the derivative many times with one parameter vector."""
-    return prepare_theta(theta, active, ca)
+    return make_plan(theta, active, ca)
 
 
 def _inputs_at(U, k, f, n, dt):  # type: ignore[no-untyped-def]

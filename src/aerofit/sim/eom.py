@@ -38,7 +38,7 @@ import numpy as np
 from numba import njit
 
 from ..atmosphere import _H_BASE, _LAPSE, _P_BASE, _T_BASE, G0, GAMMA, R_AIR
-from ._aero import aero_eval, aero_eval_rates
+from ._aero import plan_eval, plan_eval_rates
 from ._layout import (
     A_ADOT,
     A_ALPHA,
@@ -175,7 +175,8 @@ def thrust_at(n1, j, fj, k, fk, g_n1, g_mach, g_alt, table):  # type: ignore[no-
 def derivative(x, u, ud, plan, active, ca, ac, g_n1, g_mach, g_alt, table, xdot, aux, var, coef):  # type: ignore[no-untyped-def]
     """State derivative *xdot* (13) at state *x* with inputs *u* (N_IN) and their rates *ud*.
 
-    *plan* is the aero model's parameters as :func:`aerofit.sim._aero.prepare_theta` makes them.
+    *plan* is the aero model's evaluation plan, :func:`aerofit.sim._aero.make_plan` of its
+    parameters and mask, and *ca* its :class:`~aerofit.sim._aero.TermAero`.
 
     *aux* (N_AUX) receives air data, coefficients, forces and specific force for the sensor
     model; *var* (N_VAR) and *coef* (6) are scratch buffers.
@@ -291,9 +292,9 @@ def derivative(x, u, ud, plan, active, ca, ac, g_n1, g_mach, g_alt, table, xdot,
     bdot = 0.0
     for it in range(npass):
         if it == 0:
-            aero_eval(var, plan, active, ca, coef, ca_, sa_)
+            plan_eval(var, plan, active, ca, coef, ca_, sa_)
         else:
-            aero_eval_rates(var, plan, active, ca, coef, ca_, sa_)
+            plan_eval_rates(var, plan, active, ca, coef, ca_, sa_)
         udot = (qS * coef[0] + fpx) * inv_m + gx - (q * wb - r * vb)
         vdot = (qS * coef[1] + fpy) * inv_m + gy - (r * ub - p * wb)
         wdot = (qS * coef[2] + fpz) * inv_m + gz - (p * vb - q * ub)

@@ -11,7 +11,7 @@ import numpy as np
 from ..aircraft import Aircraft
 from ..atmosphere import G0
 from ..errors import SimulationError
-from ._aero import LinearAero, _CompiledAero, linear_aero, term_aero
+from ._aero import LinearAero, _CompiledAero, linear_aero, linear_term_aero, term_aero
 from ._layout import (
     AC_ADOT,
     AC_AVANE,
@@ -50,10 +50,13 @@ class SimModel:
     aircraft : Aircraft
         Geometry, engines (positions, thrust table, spool momentum), sensors, envelope.
     aero : AeroModel, LinearAero or None
-        The aerodynamic model.  An ``aerofit.aero.model.AeroModel`` runs through its compiled
-        kernel; :class:`~aerofit.sim._aero.LinearAero` is an affine stability-derivative model
-        whose parameters are ``theta``; ``None`` means no aerodynamic forces (all forces come from
-        the applied force inputs, as in the JSBSim check).
+        The aerodynamic model.  An ``aerofit.aero.model.AeroModel`` runs as the
+        :class:`~aerofit.sim._aero.TermAero` of its ``compile()``;
+        :class:`~aerofit.sim._aero.LinearAero` is an affine stability-derivative model whose
+        parameters are ``theta`` (run as the equivalent term model
+        :func:`~aerofit.sim._aero.linear_term_aero`); ``None`` is a :class:`LinearAero`, with
+        ``theta = 0`` (the default) no aerodynamic forces (all forces come from the applied force
+        inputs, as in the JSBSim check).
     engine_model : bool
         Thrust from the aircraft's thrust table with the engines' N1 inputs (else only the
         recorded/applied force channels act).
@@ -89,14 +92,13 @@ class SimModel:
     # ---- aero model ------------------------------------------------------------------------
     @property
     def ca(self) -> Any:
-        """The compiled aero structure passed to the kernels."""
+        """The aero model as the kernels take it: a :class:`~aerofit.sim._aero.TermAero` (the
+        only representation they know, see :mod:`aerofit.sim._aero`)."""
         if "ca" not in self._cache:
             if _is_term_model(self.aero):
-                raw = self.aero.compile()
-                ca = term_aero(raw)
-                self._cache["ca"] = ca if getattr(ca, "n_theta", self.n_params) == self.n_params else raw
+                self._cache["ca"] = term_aero(self.aero.compile(), n_theta=self.n_params)
             else:
-                self._cache["ca"] = linear_aero()
+                self._cache["ca"] = linear_term_aero()
         return self._cache["ca"]
 
     @property
@@ -113,10 +115,21 @@ class SimModel:
         return np.zeros(LinearAero.n_params())
 
     def active(self, meta: Mapping[str, Any] | None) -> np.ndarray:
-        """Term activity mask for a maneuver's configuration (all-true dummy for linear models)."""
+        """Term activity mask for a maneuver's configuration (a linear model: all true, one entry
+        per parameter, which is its term)."""
         if _is_term_model(self.aero):
             return np.asarray(self.aero.active_mask(dict(meta or {})), dtype=np.bool_)
-        return np.ones(1, dtype=np.bool_)
+        return np.ones(LinearAero.n_params(), dtype=np.bool_)
+
+    def check_active(self, active: Any) -> np.ndarray:
+        """*active* (T,) or (B, T) as a bool array, checked against the model's T terms (the
+        kernels read ``active[i]`` for every term without bounds checks)."""
+        act = np.asarray(active, dtype=np.bool_)
+        T = int(self.ca.t_slot.shape[0])
+        if act.ndim not in (1, 2) or act.shape[-1] != T:
+            raise SimulationError(f"active has shape {act.shape}; the aero model has {T} terms "
+                                  f"(expected ({T},) or (B, {T}); SimModel.active gives it)")
+        return act
 
     def uses_angle_rates(self, theta: np.ndarray | None = None) -> bool:
         """Whether the aero model depends on ``adothat``/``bdothat`` (then α̇ needs a second pass)."""

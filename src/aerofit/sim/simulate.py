@@ -283,7 +283,7 @@ def simulate(
         masks = [model.active(s.meta) for s in ins]
         act = np.stack([masks[idx[b]] for b in range(B)])
     else:
-        act = np.asarray(active, dtype=np.bool_)
+        act = model.check_active(active)
         if act.ndim == 1:
             act = np.repeat(act[None, :], B, axis=0)
     n_max = max(s.n for s in ins)
@@ -334,7 +334,7 @@ def rhs(model: SimModel, inputs: SimInputs, theta: np.ndarray | None = None, act
     polynomial piece); otherwise the interval containing t.
     """
     th = model.theta0 if theta is None else np.asarray(theta, float)
-    act = model.active(inputs.meta) if active is None else np.asarray(active, np.bool_)
+    act = model.active(inputs.meta) if active is None else model.check_active(active)
     ac = model.pack(model.uses_angle_rates(th))
     tn1, tm, ta, tt = model.thrust_arrays()
     K = kernel_array
@@ -359,7 +359,7 @@ def evaluate(model: SimModel, inputs: SimInputs, x: np.ndarray, k: int = 0, f: f
              theta: np.ndarray | None = None, active: np.ndarray | None = None) -> tuple[np.ndarray, dict[str, float]]:
     """(state derivative, outputs by name) at state *x* and fraction *f* of data interval *k*."""
     th = model.theta0 if theta is None else np.asarray(theta, float)
-    act = model.active(inputs.meta) if active is None else np.asarray(active, np.bool_)
+    act = model.active(inputs.meta) if active is None else model.check_active(active)
     ac = model.pack(model.uses_angle_rates(th))
     K = kernel_array
     xdot, _, out = derivative_at(K(x), K(inputs.U), k, f, inputs.n, inputs.dt, K(th), K(act, np.bool_), model.ca,

@@ -99,7 +99,7 @@ class _Problem:
         self.model, self.inputs, self.cond = model, inputs, cond
         # writable C arrays: one compiled signature for every caller (simulate.kernel_array)
         self.theta = kernel_array(model.theta0 if theta is None else theta)
-        self.active = kernel_array(model.active(inputs.meta) if active is None else active, np.bool_)
+        self.active = kernel_array(model.active(inputs.meta) if active is None else model.check_active(active), np.bool_)
         self.ac = kernel_array(model.pack(model.uses_angle_rates(self.theta)))
         self.tt = tuple(kernel_array(a) for a in model.thrust_arrays())
         row = np.array(inputs.U[0])
