@@ -8,7 +8,11 @@ the interval's slope for input rates.  Outputs at sample k come from the derivat
 
 from __future__ import annotations
 
+import gc
 import math
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -40,6 +44,47 @@ from .sensors import sensor_outputs
 
 _JIT: dict[str, Any] = dict(cache=True, error_model="numpy", nogil=True)
 _INL: dict[str, Any] = dict(inline="always", **_JIT)
+
+#: Python's cyclic-GC thresholds while a simulator kernel may compile (see :func:`call_kernel`).
+COMPILE_GC_THRESHOLD = (100_000, 20, 20)
+_gc_lock = threading.Lock()
+_gc_users = 0
+_gc_saved = (700, 10, 10)
+
+
+@contextmanager
+def _fewer_collections() -> Iterator[None]:
+    """:data:`COMPILE_GC_THRESHOLD` in force while any thread is inside (restored after the last)."""
+    global _gc_users, _gc_saved
+    with _gc_lock:
+        if _gc_users == 0:
+            _gc_saved = gc.get_threshold()
+            gc.set_threshold(*COMPILE_GC_THRESHOLD)
+        _gc_users += 1
+    try:
+        yield
+    finally:
+        with _gc_lock:
+            _gc_users -= 1
+            if _gc_users == 0:
+                gc.set_threshold(*_gc_saved)
+
+
+def call_kernel(kernel: Any, *args: Any) -> Any:
+    """``kernel(*args)`` for a compiled simulator entry point; while it may compile (no
+    signature in this process yet) Python's cyclic garbage collector runs ~140x less often.
+
+    numba's compiler makes and drops millions of IR objects on the inlined derivative (every
+    inlining deep-copies the callee's IR), and with the default thresholds (a young-generation
+    pass every 700 allocations) the collector took about a quarter of the compile: the first
+    simulation on an empty cache compiled in 69 s CPU with them, 50 s with these (peak memory
+    601 -> 664 MB) on the shared 2-core machine.  A load from the cache is not slowed.
+    """
+    if kernel.signatures:
+        return kernel(*args)
+    with _fewer_collections():
+        return kernel(*args)
+
 
 @njit(**_INL)
 def interp_inputs(U, k, f, n, dt, u, ud):  # type: ignore[no-untyped-def]
@@ -224,9 +269,9 @@ def run_one(x0, U, n, dt, nsub, theta, active, ca, ac, g_n1, g_mach, g_alt, tabl
     shares the compiled code of every other run (C-contiguous writable arrays expected)."""
     status = np.zeros(1, dtype=np.int64)
     fail_k = np.zeros(1, dtype=np.int64)
-    run_batch_serial(x0[None, :], U[None, :, :], *no_override(1), np.array([n], dtype=np.int64), np.array([float(dt)]),
-                     np.zeros(1, dtype=np.int64), int(nsub), theta[None, :], active[None, :], ca, ac, g_n1, g_mach,
-                     g_alt, table, states[None, :, :], outputs[None, :, :], status, fail_k, np.empty((1, 0)))
+    call_kernel(run_batch_serial, x0[None, :], U[None, :, :], *no_override(1), np.array([n], dtype=np.int64),
+                np.array([float(dt)]), np.zeros(1, dtype=np.int64), int(nsub), theta[None, :], active[None, :], ca, ac,
+                g_n1, g_mach, g_alt, table, states[None, :, :], outputs[None, :, :], status, fail_k, np.empty((1, 0)))
     return int(status[0]), int(fail_k[0])
 
 
@@ -280,9 +325,9 @@ def derivative_at(x, U, k, f, n, dt, theta, active, ca, ac, g_n1, g_mach, g_alt,
     out = np.empty((1, 1, N_OUT))
     deriv = np.empty((1, N_STATE + N_AUX))
     status = np.zeros(1, dtype=np.int64)
-    run_batch_serial(np.array(x, dtype=np.float64)[None, :], U2, *no_override(1), np.ones(1, dtype=np.int64),
-                     np.array([float(dt)]), np.zeros(1, dtype=np.int64), 1, theta[None, :], active[None, :], ca, ac,
-                     g_n1, g_mach, g_alt, table, states, out, status, status.copy(), deriv)
+    call_kernel(run_batch_serial, np.array(x, dtype=np.float64)[None, :], U2, *no_override(1), np.ones(1, dtype=np.int64),
+                np.array([float(dt)]), np.zeros(1, dtype=np.int64), 1, theta[None, :], active[None, :], ca, ac,
+                g_n1, g_mach, g_alt, table, states, out, status, status.copy(), deriv)
     return deriv[0, :N_STATE], deriv[0, N_STATE:], out[0, 0]
 
 

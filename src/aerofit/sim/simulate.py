@@ -23,7 +23,7 @@ import numpy as np
 
 from ..errors import SimulationError, missing_channel
 from ..store.records import Channel, TimeHistory
-from ._integrate import derivative_at, derivative_plan_at, no_override, prepare, run_batch_serial
+from ._integrate import call_kernel, derivative_at, derivative_plan_at, no_override, prepare, run_batch_serial
 from ._layout import N_IN, N_OUT, N_STATE, OUTPUT_NAMES, OUTPUT_UNITS, REASONS, STATE_NAMES
 from .inputs import SimInputs
 from .model import SimModel
@@ -182,13 +182,13 @@ def run_kernel(args: tuple[Any, ...], parallel: bool | None = None) -> None:
         work = int(np.sum(nsamp[which])) * int(nsub)
         parallel = threads > 1 and B >= 2 * threads and work >= PARALLEL_MIN_STEPS
     if not parallel or threads < 2 or B < 2:
-        run_batch_serial(*args)
+        call_kernel(run_batch_serial, *args)
         return
     size = max(1, min(8, B // (8 * threads)))
 
     def piece(lo: int) -> None:
         hi = min(B, lo + size)
-        run_batch_serial(*(a[lo:hi] if i in _PER_TRAJECTORY else a for i, a in enumerate(args)))
+        call_kernel(run_batch_serial, *(a[lo:hi] if i in _PER_TRAJECTORY else a for i, a in enumerate(args)))
 
     with ThreadPoolExecutor(max_workers=threads, thread_name_prefix="aerofit-sim") as pool:
         for f in [pool.submit(piece, lo) for lo in range(0, B, size)]:
@@ -343,14 +343,14 @@ def rhs(model: SimModel, inputs: SimInputs, theta: np.ndarray | None = None, act
     ca = model.ca
     act = K(act, np.bool_)
     ac, tn1, tm, ta, tt = K(ac), K(tn1), K(tm), K(ta), K(tt)
-    plan = prepare(K(th), act, ca)
+    plan = call_kernel(prepare, K(th), act, ca)
 
     def f(t: float, x: np.ndarray) -> np.ndarray:
         s = (t - t0) / dt
         k = int(np.floor(s)) if segment is None else segment
         k = min(max(k, 0), n - 2)
-        xdot, _, _ = derivative_plan_at(K(x), U, k, s - k, n, dt, plan, act, ca, ac,
-                                        tn1, tm, ta, tt)
+        xdot, _, _ = call_kernel(derivative_plan_at, K(x), U, k, s - k, n, dt, plan, act, ca, ac,
+                                 tn1, tm, ta, tt)
         return xdot
     return f
 
