@@ -1,7 +1,9 @@
 """Numba kernel that evaluates a compiled :class:`~aerofit.aero.model.AeroModel`.
 
-``eval_body_coefficients`` is called per trajectory and RK4 stage from the simulation kernels,
-so it allocates nothing and loops over flat arrays (see :class:`CompiledAero`).
+``eval_body_coefficients`` is the reference evaluation of a :class:`CompiledAero` (flat arrays,
+docs/AERO_INTERFACE.md).  The simulator does not call it: its kernels run the same model as
+``aerofit.sim._aero.TermAero`` (``term_aero`` of these arrays), and tests/sim check that both
+give the same coefficients.
 """
 
 from __future__ import annotations
