@@ -177,7 +177,9 @@ def main() -> None:
                 warnings.simplefilter("ignore", RuntimeWarning)
                 res = propagate_calibration(est, res, start, man, pre, cal, ac, **sim)
                 if not args.true_gusts:  # the turbulence the fit does not model (intensity from its residuals)
-                    res = propagate_turbulence(est, res, start, man, ac, draws=args.draws, **sim)
+                    spacing = cal.options.get("wind_knot_spacing") if cal.options.get("wind_variation") else None
+                    res = propagate_turbulence(est, res, start, man, ac, draws=args.draws, resolved_spacing=spacing,
+                                               **sim)
             t_cal = time.perf_counter() - t2
         results.append(res)
         if res.turbulence:

@@ -71,6 +71,9 @@ def test_turbulence_widens_the_standard_errors_to_cover_the_gusts_effect(aircraf
     np.testing.assert_allclose(half.std_turbulence, out.std_turbulence / 2, rtol=1e-9)
     calm = propagate_turbulence(est, res, model, man, aircraft, draws=12, intensity=0.0)
     np.testing.assert_allclose(calm.std_total, res.std_colored, rtol=1e-12)
+    # wind channels that follow the slow gusts leave only the fast ones to explain the same residual
+    fast = propagate_turbulence(est, res, model, man, aircraft, draws=12, resolved_spacing=3.0)
+    assert fast.turbulence["intensity"] > out.turbulence["intensity"] and fast.turbulence["resolved_spacing"] == 3.0
     # in the Mach average it is independent between maneuvers: with one maneuver, its own σ_total
     avg = average_by_mach([out])
     assert avg.std_total[0, 0] == pytest.approx(out.std_total[0], rel=1e-9)

@@ -80,6 +80,7 @@ def propagate_turbulence(
     intensity: float | None = None,
     draws: int = 30,
     seed: int = 0,
+    resolved_spacing: float | None = None,
     **sim_options: Any,
 ) -> OutputErrorResult:
     """*result* with the turbulence's effect on its estimates (``turbulence``, ``std_total``).
@@ -95,6 +96,12 @@ def propagate_turbulence(
         Gust histories simulated (the covariance's sampling error is about 1/√(2·draws)).
     seed : int
         Of the first gust history (the others take the next seeds): the same seed, the same σ.
+    resolved_spacing : float, optional
+        When the fit flies in wind channels that already follow the slow gusts -- the
+        calibration's per-maneuver wind splines (``calibrated_wind`` with the compatibility
+        option ``wind_variation``), knots every *resolved_spacing* seconds -- the simulated gusts
+        lose their least-squares projection on the same cubic B-splines: only what the wind
+        channels cannot follow is left to the estimate and to the intensity's residuals.
     """
     if len(result.maneuvers) != 1 or result.maneuver_ids[0] != maneuver.id:
         raise EstimationError("propagate_turbulence works on a one-maneuver result of the given maneuver "
@@ -109,9 +116,16 @@ def propagate_turbulence(
     h = float(np.nanmean(np.asarray(th["h"], float))) if "h" in th else 3000.0
     n = result.maneuvers[0].measured.shape[0]
     nominal = estimator.simulated_outputs(result, model, [maneuver], aircraft, **sim_options)[0]
+    slow = None
+    if resolved_spacing is not None:
+        from ..preprocess.compatibility import wind_spline
+
+        slow = wind_spline(t, float(resolved_spacing))[1]
     responses = []
     for d in range(draws):
         g = dryden_gusts(t, V, h, Dryden(intensity=1.0, seed=seed + d))
+        if slow is not None:
+            g = g - slow @ np.linalg.lstsq(slow, g, rcond=None)[0]
         gusty = Maneuver(maneuver.meta, th.with_channels({c: g[:, j] for j, c in enumerate(_GUSTS)}))
         y = estimator.simulated_outputs(result, model, [gusty], aircraft, recorded_gusts=True, **sim_options)[0]
         responses.append(y[:n] - nominal[:n])
@@ -137,4 +151,5 @@ def propagate_turbulence(
     G = dz[:, :pa]
     cov = sigma ** 2 * (G.T @ G) / draws
     return replace(result, turbulence={"intensity": sigma, "estimated": intensity is None,
-                                       "scale_lengths": [float(x) for x in L], "draws": int(draws), "cov": cov})
+                                       "scale_lengths": [float(x) for x in L], "draws": int(draws),
+                                       "resolved_spacing": resolved_spacing, "cov": cov})
