@@ -115,6 +115,11 @@ class CampaignSpec:
     oe_estimate: tuple[str, ...] = ("Cn_beta", "Cn_rs", "Cn_dr")
     oe_outputs: tuple[str, ...] = ("beta", "p", "r", "phi", "ay")
     oe_types: tuple[str, ...] = ("rudder_doublet", "rudder_3211")
+    # what the output-error standard errors also carry (std_total): "calibration" (the sensor
+    # calibration's covariance, estimate/oe_calibration.py), "turbulence" (gusts the fit does not
+    # model, simulated: estimate/oe_turbulence.py, oe_turbulence_draws histories per maneuver)
+    oe_uncertainty: tuple[str, ...] = ()
+    oe_turbulence_draws: int = 16
     blend_band: Mapping[str, float] = field(default_factory=lambda: {"alpha": float(np.deg2rad(2.0)), "mach": 0.03})
     thrust: str = "recorded"
     calibration_key: str = "block"
@@ -160,7 +165,14 @@ class CampaignSpec:
         est = dict(doc.get("estimation", {}))
         check(est, {"base_groups", "holdout_types"}, "estimation")
         oe = dict(doc.get("output_error", {}))
-        check(oe, {"estimate", "outputs", "maneuver_types"}, "output_error")
+        check(oe, {"estimate", "outputs", "maneuver_types", "uncertainty", "turbulence_draws"}, "output_error")
+        for u in oe.get("uncertainty", ()):
+            if u not in _OE_UNCERTAINTY:
+                raise SchemaError(f"{where}: [output_error] uncertainty {u!r}{suggest(str(u), _OE_UNCERTAINTY)}; "
+                                  f"allowed: {list(_OE_UNCERTAINTY)}")
+        draws = oe.get("turbulence_draws", 16)
+        if not isinstance(draws, int) or isinstance(draws, bool) or draws < 2:
+            raise SchemaError(f"{where}: [output_error] turbulence_draws must be an integer >= 2, got {draws!r}")
         bl = dict(doc.get("blend", {}))
         check(bl, {"band"}, "blend")
         default = cls(name="", aircraft=None, model=Path(), baseline=Path())
@@ -178,6 +190,8 @@ class CampaignSpec:
             oe_estimate=tuple(oe.get("estimate", default.oe_estimate)),
             oe_outputs=tuple(oe.get("outputs", default.oe_outputs)),
             oe_types=tuple(oe.get("maneuver_types", default.oe_types)),
+            oe_uncertainty=tuple(oe.get("uncertainty", default.oe_uncertainty)),
+            oe_turbulence_draws=draws,
             blend_band={str(k): float(v) for k, v in dict(bl.get("band", default.blend_band)).items()},
             thrust=str(doc.get("thrust", "recorded")),
             calibration=_calibration_options(doc.get("calibration", {}), where),
@@ -187,7 +201,9 @@ class CampaignSpec:
         return {"name": self.name, "calibration": dict(self.calibration), "base_groups": dict(self.base_groups),
                 "holdout_types": list(self.holdout_types),
                 "oe_estimate": list(self.oe_estimate), "oe_outputs": list(self.oe_outputs),
-                "oe_types": list(self.oe_types), "blend_band": dict(self.blend_band), "thrust": self.thrust}
+                "oe_types": list(self.oe_types), "oe_uncertainty": list(self.oe_uncertainty),
+                "oe_turbulence_draws": self.oe_turbulence_draws, "blend_band": dict(self.blend_band),
+                "thrust": self.thrust}
 
 
 def _calibration_options(d: Mapping[str, Any], where: str) -> dict[str, Any]:
@@ -227,7 +243,9 @@ def demo_spec(seed: int = 0, blocks: Sequence[str] = ()) -> CampaignSpec:
 
     return CampaignSpec(name="s3b-demo", aircraft=None, model=s3b.data_path("s3b_ee_model.toml"),
                         baseline=s3b.data_path("s3b_baseline_model.toml"), generate_seed=seed,
-                        generate_blocks=tuple(blocks), calibration=dict(DEMO_CALIBRATION))
+                        generate_blocks=tuple(blocks), calibration=dict(DEMO_CALIBRATION),
+                        # flown in light turbulence: its effect belongs in the corrections' error bars
+                        oe_uncertainty=("calibration", "turbulence"))
 
 
 @dataclass(frozen=True)
@@ -350,13 +368,35 @@ def _reconstruct_stored(item: tuple[str, int], db_path: str, run_id: str, aircra
     return db.add_derived(mid, reconstruct(db.maneuver(mid, parent), aircraft).data, parent, run_id, "reconstruct")
 
 
+_OE_UNCERTAINTY = ("calibration", "turbulence")
+
+
 def _output_error_stored(item: tuple[str, int], db_path: str, run_id: str, model: AeroModel, aircraft: Aircraft,
-                         estimator: Any, sim_options: Mapping[str, Any]) -> Any:
+                         estimator: Any, sim_options: Mapping[str, Any], uncertainty: Sequence[str] = (),
+                         draws: int = 16) -> Any:
     """Fit *estimator*'s corrections on maneuver ``item = (id, revision)``: its OutputErrorResult,
-    also stored as ``output_error/<id>`` of the run (a rerun replaces it, never adds a second)."""
+    with the *uncertainty* sources propagated into ``std_total``, also stored as
+    ``output_error/<id>`` of the run (a rerun replaces it, never adds a second)."""
     mid, rev = item
     db = local_database(db_path)
-    r = estimator.fit(model, [db.maneuver(mid, rev)], aircraft, **dict(sim_options))
+    man = db.maneuver(mid, rev)
+    r = estimator.fit(model, [man], aircraft, **dict(sim_options))
+    if r.success and uncertainty:
+        from .estimate.oe_calibration import propagate_calibration
+        from .estimate.oe_turbulence import propagate_turbulence
+        from .preprocess import Calibration
+
+        rec = db.calibration_for(mid)
+        cal = Calibration.from_dict(rec.payload) if rec is not None and rec.payload.get("success") else None
+        if "calibration" in uncertainty and cal is not None:
+            r = propagate_calibration(estimator, r, model, man, db.maneuver(mid, "preprocess"), cal, aircraft,
+                                      **dict(sim_options))
+        if "turbulence" in uncertainty:
+            spacing = None  # the calibrated wind channels follow the gusts slower than the calibration's knots
+            if cal is not None and sim_options.get("calibrated_wind") and cal.options.get("wind_variation"):
+                spacing = cal.options.get("wind_knot_spacing")
+            r = propagate_turbulence(estimator, r, model, man, aircraft, draws=draws, resolved_spacing=spacing,
+                                     **dict(sim_options))
     db.save_result(run_id, f"output_error/{mid}", r.to_dict())
     return r
 
@@ -733,8 +773,10 @@ class Pipeline:
         # six-degree-of-freedom trim (aileron and rudder trimmed against the roll-off bias), flown
         # in each maneuver's calibrated wind history (block wind and estimated slow gusts)
         sim_options = {"trim": "general", "calibrated_wind": True}
+        unc = list(self.spec.oe_uncertainty)
         fp = _fingerprint("output_error", self._data_state(ids, RECONSTRUCTED), self._model_hash(ee_name),
-                          list(self.spec.oe_estimate), list(self.spec.oe_outputs), sim_options)
+                          list(self.spec.oe_estimate), list(self.spec.oe_outputs), sim_options,
+                          *([unc, self.spec.oe_turbulence_draws] if unc else []))
 
         def body(run_id: str) -> dict[str, Any]:
             ee = self._stored_model(ee_name)
@@ -742,7 +784,8 @@ class Pipeline:
             items = [(i, self._revision(i, RECONSTRUCTED).rev) for i in ids]
             results = self._map(engine, _output_error_stored, items, ids, "output error",
                                 (self._db_path, run_id, engine.share(ee),
-                                 self._on_workers(engine, "aircraft", self.aircraft), est, sim_options))
+                                 self._on_workers(engine, "aircraft", self.aircraft), est, sim_options, tuple(unc),
+                                 self.spec.oe_turbulence_draws))
             per: dict[str, Any] = {}
             for mid, r in zip(ids, results, strict=True):
                 if isinstance(r, OutputErrorResult):

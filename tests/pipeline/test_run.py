@@ -48,6 +48,15 @@ def test_the_whole_pipeline_runs_on_delivered_files_and_resumes(campaign: tuple[
     for b in ("B1", "B6"):
         truth = np.asarray(winds["blocks"][b]["wind_ned"][:2]) if "blocks" in winds else np.asarray(winds[b]["wind_ned"][:2])
         assert np.allclose(cal["blocks"][b]["wind"][:2], truth, atol=1.0)
+    # output error carried the calibration's and the turbulence's uncertainty (campaign.toml asks for both)
+    oe = res.stage("output_error").summary
+    done = [r for r in oe["maneuvers"].values() if r.get("converged")]
+    assert done and all(r["turbulence"]["draws"] == 8 and r["calibration"]["names"] for r in done)
+    for r in done:
+        for p in r["parameters"].values():
+            assert p["std_total"] >= max(p["std_colored"], p["std_turbulence"], p["std_calibration"])
+    for p in oe["mach_average"]["parameters"].values():
+        assert all(t is not None and t >= s for t, s in zip(p["std_total"], p["std"], strict=True))
     val = res.stage("validate").summary
     for axis in ("longitudinal", "lateral-directional"):
         per = val["summary"][axis]

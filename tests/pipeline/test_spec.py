@@ -48,6 +48,10 @@ def test_spec_from_toml_resolves_paths_and_defaults(tmp_path: Path) -> None:
     assert spec.holdout_types == ("elevator_doublet",)
     assert spec.oe_estimate == ("Cn_beta",)
     assert spec.oe_outputs == ("beta", "p", "r", "phi", "ay")  # default kept
+    assert spec.oe_uncertainty == () and spec.oe_turbulence_draws == 16  # plain output error unless asked
+    unc = CampaignSpec.from_toml(_write(tmp_path, GOOD.replace('estimate = ["Cn_beta"]', 'estimate = ["Cn_beta"]\n'
+                                                              'uncertainty = ["turbulence"]\nturbulence_draws = 8')))
+    assert unc.oe_uncertainty == ("turbulence",) and unc.oe_turbulence_draws == 8
     assert spec.blend_band == {"alpha": 0.05}
     assert dict(spec.groups) == {"G-lon": {"configuration": ["CCGU"]}}
 
@@ -59,6 +63,9 @@ def test_spec_from_toml_resolves_paths_and_defaults(tmp_path: Path) -> None:
     (GOOD.replace('name = "c1"\n', ""), "missing required key 'name'"),
     (GOOD.replace('[data]\nfiles = ["raw/*.csv"]\nmapping = "map.toml"\n', ""), "generate"),
     ("name = [", "not valid TOML"),
+    (GOOD.replace('estimate = ["Cn_beta"]', 'estimate = ["Cn_beta"]\nuncertainty = ["turbulenc"]'),
+     "uncertainty 'turbulenc' (did you mean 'turbulence'"),
+    (GOOD.replace('estimate = ["Cn_beta"]', 'estimate = ["Cn_beta"]\nturbulence_draws = 1'), "turbulence_draws"),
 ])
 def test_bad_campaign_files_name_the_problem(tmp_path: Path, bad: str, needle: str) -> None:
     with pytest.raises(SchemaError) as exc:
@@ -71,6 +78,7 @@ def test_demo_spec_uses_bundled_files() -> None:
     spec = demo_spec(3)
     assert spec.generate_seed == 3 and spec.model.is_file() and spec.baseline.is_file()
     assert spec.blend_band["alpha"] == pytest.approx(np.deg2rad(2.0))
+    assert spec.oe_uncertainty == ("calibration", "turbulence")  # the campaign is flown in light turbulence
 
 
 def test_recompute_selection() -> None:
