@@ -57,6 +57,7 @@ def test_the_whole_pipeline_runs_on_delivered_files_and_resumes(campaign: tuple[
             assert p["std_total"] >= max(p["std_colored"], p["std_turbulence"], p["std_calibration"])
     for p in oe["mach_average"]["parameters"].values():
         assert all(t is not None and t >= s for t, s in zip(p["std_total"], p["std"], strict=True))
+    assert "σ total" in res.report.read_text(encoding="utf-8")  # the report's table and error bars use it
     val = res.stage("validate").summary
     for axis in ("longitudinal", "lateral-directional"):
         per = val["summary"][axis]

@@ -101,11 +101,19 @@ def _oe_section(summary: Mapping[str, Any], warnings: list[str]) -> dict[str, An
     avg = summary.get("mach_average", {})
     mach = avg.get("mach", [])
     rows, ratios, errors = [], {}, {}
+    total = False
     for n, p in avg.get("parameters", {}).items():
         ratios[n] = [np.nan if v is None else v for v in p["ratio"]]
+        # error bars: σ with the calibration and turbulence included when the stage propagated them
+        tot = p.get("std_total") or [None] * len(mach)
+        total = total or any(t is not None for t in tot)
         errors[n] = [np.nan if v is None else v for v in p["ratio_std"]]
         for i, m in enumerate(mach):
-            rows.append([n, _num(m, 3), _num(p["reference"][i]), _num(p["increment"][i]), _num(p["std"][i], 2),
+            ref = p["reference"][i]
+            if tot[i] is not None and ref:
+                errors[n][i] = tot[i] / abs(ref)
+            rows.append([n, _num(m, 3), _num(ref), _num(p["increment"][i]), _num(p["std"][i], 2),
+                         _num(tot[i], 2) if tot[i] is not None else "–",
                          _num(100 * p["ratio"][i] if p["ratio"][i] is not None else None, 3), p["count"][i]])
     for e in avg.get("excluded", []):
         warnings.append(f"output error: {e}")
@@ -116,10 +124,17 @@ def _oe_section(summary: Mapping[str, Any], warnings: list[str]) -> dict[str, An
         figs.append({"title": "Output-error corrections vs Mach (paper Fig. 3)",
                      "uri": to_data_uri(corrections_vs_mach(mach, ratios, errors)),
                      "caption": "Per-maneuver corrections averaged at each Mach point (1/σ² weights), "
-                                "as a fraction of the equation-error value; bars ±1σ."})
-    return {"text": f"{n_ok} of {len(per)} maneuvers converged.",
+                                "as a fraction of the equation-error value; bars ±1σ"
+                                + (" total (residuals, calibration and turbulence)." if total else ".")})
+    text = f"{n_ok} of {len(per)} maneuvers converged."
+    if total:
+        text += (" σ is the weighted mean's standard error from the fits' residuals; σ total adds the sensor "
+                 "calibration's uncertainty (shared by a block's maneuvers) and the turbulence the fits do "
+                 "not model (simulated, its intensity from each fit's residuals).")
+    return {"text": text,
             "tables": [{"title": "Corrections per Mach point", "columns": ["parameter", "Mach", "EE value",
-                                                                           "correction", "σ", "ratio %", "maneuvers"],
+                                                                           "correction", "σ", "σ total", "ratio %",
+                                                                           "maneuvers"],
                         "rows": rows}], "figures": figs}
 
 
