@@ -392,11 +392,10 @@ def _output_error_stored(item: tuple[str, int], db_path: str, run_id: str, model
             r = propagate_calibration(estimator, r, model, man, db.maneuver(mid, "preprocess"), cal, aircraft,
                                       **dict(sim_options))
         if "turbulence" in uncertainty:
-            spacing = None  # the calibrated wind channels follow the gusts slower than the calibration's knots
-            if cal is not None and sim_options.get("calibrated_wind") and cal.options.get("wind_variation"):
-                spacing = cal.options.get("wind_knot_spacing")
-            r = propagate_turbulence(estimator, r, model, man, aircraft, draws=draws, resolved_spacing=spacing,
-                                     **dict(sim_options))
+            # the whole gust spectrum, though the calibrated wind follows the slow gusts: their
+            # estimates are shrunk and noisy, and at low airspeed (slow gusts) crediting them in full
+            # gave standard errors 2-3x smaller at Mach 0.23 on the reference campaign (docs/STATUS.md)
+            r = propagate_turbulence(estimator, r, model, man, aircraft, draws=draws, **dict(sim_options))
     db.save_result(run_id, f"output_error/{mid}", r.to_dict())
     return r
 

@@ -101,7 +101,11 @@ def propagate_turbulence(
         calibration's per-maneuver wind splines (``calibrated_wind`` with the compatibility
         option ``wind_variation``), knots every *resolved_spacing* seconds -- the simulated gusts
         lose their least-squares projection on the same cubic B-splines: only what the wind
-        channels cannot follow is left to the estimate and to the intensity's residuals.
+        channels cannot follow is left to the estimate and to the intensity's residuals.  That
+        credits the splines with following the slow gusts exactly; their estimates are shrunk
+        and noisy, so where the gusts are mostly slow (low airspeed, L/V of several seconds) the
+        standard errors come out too small (on the reference campaign's Mach 0.23 blocks by 2-3x).
+        Default: no credit (the whole spectrum; conservative).
     """
     if len(result.maneuvers) != 1 or result.maneuver_ids[0] != maneuver.id:
         raise EstimationError("propagate_turbulence works on a one-maneuver result of the given maneuver "
