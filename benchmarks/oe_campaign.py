@@ -100,8 +100,9 @@ def main() -> None:
                          "on top of the calibrated wind -- isolates what the unmodelled turbulence does to the fit")
     ap.add_argument("--draws", type=int, default=30, help="gust histories per maneuver for the turbulence σ")
     ap.add_argument("--resolved", action="store_true",
-                    help="credit the calibrated wind with the gusts slower than the calibration's wind-spline knots "
-                         "(propagate_turbulence's resolved_spacing; the pipeline does not)")
+                    help="credit the calibrated wind with following the gusts slower than the calibration's "
+                         "wind-spline knots also in their effect on the estimates (propagate_turbulence's "
+                         "credit_resolved; the pipeline does not)")
     ap.add_argument("--six-dof", action="store_true", help="integrate all states (no measured V, α, q, θ)")
     ap.add_argument("--drop-channels", default="", help="with --data truth: channels left out (comma-separated)")
     args = ap.parse_args()
@@ -180,10 +181,9 @@ def main() -> None:
                 warnings.simplefilter("ignore", RuntimeWarning)
                 res = propagate_calibration(est, res, start, man, pre, cal, ac, **sim)
                 if not args.true_gusts:  # the turbulence the fit does not model (intensity from its residuals)
-                    spacing = (cal.options.get("wind_knot_spacing") if args.resolved and cal.options.get("wind_variation")
-                               else None)
+                    spacing = cal.options.get("wind_knot_spacing") if cal.options.get("wind_variation") else None
                     res = propagate_turbulence(est, res, start, man, ac, draws=args.draws, resolved_spacing=spacing,
-                                               **sim)
+                                               credit_resolved=args.resolved and spacing is not None, **sim)
             t_cal = time.perf_counter() - t2
         results.append(res)
         if res.turbulence:

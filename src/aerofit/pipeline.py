@@ -392,10 +392,15 @@ def _output_error_stored(item: tuple[str, int], db_path: str, run_id: str, model
             r = propagate_calibration(estimator, r, model, man, db.maneuver(mid, "preprocess"), cal, aircraft,
                                       **dict(sim_options))
         if "turbulence" in uncertainty:
-            # the whole gust spectrum, though the calibrated wind follows the slow gusts: their
-            # estimates are shrunk and noisy, and at low airspeed (slow gusts) crediting them in full
-            # gave standard errors 2-3x smaller at Mach 0.23 on the reference campaign (docs/STATUS.md)
-            r = propagate_turbulence(estimator, r, model, man, aircraft, draws=draws, **dict(sim_options))
+            # the calibrated wind follows the gusts slower than the calibration's wind-spline knots:
+            # the residuals (and so the intensity) hold only the faster ones; the effect on the
+            # estimates is that of the whole spectrum (the splines' slow estimates are shrunk and
+            # noisy: crediting them in full gave σ 2-3x smaller at Mach 0.23, docs/STATUS.md)
+            spacing = None
+            if cal is not None and sim_options.get("calibrated_wind") and cal.options.get("wind_variation"):
+                spacing = cal.options.get("wind_knot_spacing")
+            r = propagate_turbulence(estimator, r, model, man, aircraft, draws=draws, resolved_spacing=spacing,
+                                     **dict(sim_options))
     db.save_result(run_id, f"output_error/{mid}", r.to_dict())
     return r
 

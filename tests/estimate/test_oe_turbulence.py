@@ -74,6 +74,14 @@ def test_turbulence_widens_the_standard_errors_to_cover_the_gusts_effect(aircraf
     # wind channels that follow the slow gusts leave only the fast ones to explain the same residual
     fast = propagate_turbulence(est, res, model, man, aircraft, draws=12, resolved_spacing=3.0)
     assert fast.turbulence["intensity"] > out.turbulence["intensity"] and fast.turbulence["resolved_spacing"] == 3.0
+    # ... their effect on the estimates is that of the whole spectrum unless credited
+    ratio = fast.turbulence["intensity"] / out.turbulence["intensity"]
+    np.testing.assert_allclose(fast.std_turbulence, out.std_turbulence * ratio, rtol=1e-9)
+    credited = propagate_turbulence(est, res, model, man, aircraft, draws=12, resolved_spacing=3.0,
+                                    credit_resolved=True)
+    assert credited.turbulence["intensity"] == pytest.approx(fast.turbulence["intensity"], rel=1e-12)
+    assert credited.turbulence["credit_resolved"] and not fast.turbulence["credit_resolved"]
+    assert np.max(np.abs(credited.std_turbulence / fast.std_turbulence - 1)) > 0.05  # the slow gusts left out
     # in the Mach average it is independent between maneuvers: with one maneuver, its own σ_total
     avg = average_by_mach([out])
     assert avg.std_total[0, 0] == pytest.approx(out.std_total[0], rel=1e-9)

@@ -81,6 +81,7 @@ def propagate_turbulence(
     draws: int = 30,
     seed: int = 0,
     resolved_spacing: float | None = None,
+    credit_resolved: bool = False,
     **sim_options: Any,
 ) -> OutputErrorResult:
     """*result* with the turbulence's effect on its estimates (``turbulence``, ``std_total``).
@@ -99,13 +100,16 @@ def propagate_turbulence(
     resolved_spacing : float, optional
         When the fit flies in wind channels that already follow the slow gusts -- the
         calibration's per-maneuver wind splines (``calibrated_wind`` with the compatibility
-        option ``wind_variation``), knots every *resolved_spacing* seconds -- the simulated gusts
-        lose their least-squares projection on the same cubic B-splines: only what the wind
-        channels cannot follow is left to the estimate and to the intensity's residuals.  That
-        credits the splines with following the slow gusts exactly; their estimates are shrunk
-        and noisy, so where the gusts are mostly slow (low airspeed, L/V of several seconds) the
-        standard errors come out too small (on the reference campaign's Mach 0.23 blocks by 2-3x).
-        Default: no credit (the whole spectrum; conservative).
+        option ``wind_variation``), knots every *resolved_spacing* seconds -- the residuals only
+        hold what those channels cannot follow: the intensity is estimated from the simulated
+        gusts less their least-squares projection on the same cubic B-splines.  (From the
+        whole spectrum it came out up to 45 % low on the reference campaign's slow blocks.)
+    credit_resolved : bool
+        Also leave the slow part out of the gusts' effect on the estimates.  That credits the
+        splines with following the slow gusts exactly; their estimates are shrunk and noisy,
+        and where the gusts are mostly slow (low airspeed, L/V of several seconds) the standard
+        errors came out 2-3x smaller (the reference campaign's Mach 0.23 blocks).  Default:
+        the effect of the whole spectrum (conservative).
     """
     if len(result.maneuvers) != 1 or result.maneuver_ids[0] != maneuver.id:
         raise EstimationError("propagate_turbulence works on a one-maneuver result of the given maneuver "
@@ -114,6 +118,8 @@ def propagate_turbulence(
         raise EstimationError("propagate_turbulence: the fit already flew recorded gusts; nothing left to propagate")
     if draws < 2:
         raise EstimationError(f"draws must be at least 2, got {draws}")
+    if credit_resolved and resolved_spacing is None:
+        raise EstimationError("credit_resolved needs resolved_spacing (the wind splines' knot spacing)")
     th = maneuver.data
     t = np.asarray(th.t, float)
     V = float(np.nanmean(np.asarray(th["V"], float)))
@@ -125,26 +131,32 @@ def propagate_turbulence(
         from ..preprocess.compatibility import wind_spline
 
         slow = wind_spline(t, float(resolved_spacing))[1]
-    responses = []
-    for d in range(draws):
-        g = dryden_gusts(t, V, h, Dryden(intensity=1.0, seed=seed + d))
-        if slow is not None:
-            g = g - slow @ np.linalg.lstsq(slow, g, rcond=None)[0]
-        gusty = Maneuver(maneuver.meta, th.with_channels({c: g[:, j] for j, c in enumerate(_GUSTS)}))
-        y = estimator.simulated_outputs(result, model, [gusty], aircraft, recorded_gusts=True, **sim_options)[0]
-        responses.append(y[:n] - nominal[:n])
-    dY = np.array(responses)
-    # unit-intensity data changes; the estimate moves linearly with the intensity
-    perturbed = []
-    for d in range(draws):
-        chans = {}
-        for j, o in enumerate(result.output_names):
-            y = np.array(th[o], float)
-            y[:n] += dY[d, :, j]
-            chans[o] = y
-        perturbed.append([Maneuver(maneuver.meta, th.with_channels(chans))])
-    dz, left = estimator.data_sensitivity(result, model, [maneuver], perturbed, aircraft, with_residuals=True,
-                                          **sim_options)
+
+    def moves(fast: bool) -> tuple[np.ndarray, list[list[np.ndarray]]]:
+        """Unit-intensity gusts (less their slow part when *fast*): the estimate's moves and what
+        the moved model leaves in the residual (the moves scale with the intensity)."""
+        perturbed = []
+        for d in range(draws):
+            g = dryden_gusts(t, V, h, Dryden(intensity=1.0, seed=seed + d))
+            if fast and slow is not None:
+                g = g - slow @ np.linalg.lstsq(slow, g, rcond=None)[0]
+            gusty = Maneuver(maneuver.meta, th.with_channels({c: g[:, j] for j, c in enumerate(_GUSTS)}))
+            y = estimator.simulated_outputs(result, model, [gusty], aircraft, recorded_gusts=True, **sim_options)[0]
+            chans = {}
+            for j, o in enumerate(result.output_names):
+                v = np.array(th[o], float)
+                v[:n] += y[:n, j] - nominal[:n, j]
+                chans[o] = v
+            perturbed.append([Maneuver(maneuver.meta, th.with_channels(chans))])
+        out: tuple[np.ndarray, list[list[np.ndarray]]] = estimator.data_sensitivity(
+            result, model, [maneuver], perturbed, aircraft, with_residuals=True, **sim_options)
+        return out
+
+    if slow is None or credit_resolved:
+        dz, left = moves(fast=slow is not None)
+    else:  # the intensity from what the residuals hold, the effect on the estimates of all of it
+        dz = moves(fast=False)[0]
+        left = moves(fast=True)[1] if intensity is None else []
     mf = result.maneuvers[0]
     sigma = (turbulence_intensity(mf.measured - mf.simulated, np.array([p[0] for p in left]))
              if intensity is None else float(intensity))
@@ -156,4 +168,5 @@ def propagate_turbulence(
     cov = sigma ** 2 * (G.T @ G) / draws
     return replace(result, turbulence={"intensity": sigma, "estimated": intensity is None,
                                        "scale_lengths": [float(x) for x in L], "draws": int(draws),
-                                       "resolved_spacing": resolved_spacing, "cov": cov})
+                                       "resolved_spacing": resolved_spacing, "credit_resolved": bool(credit_resolved),
+                                       "cov": cov})
