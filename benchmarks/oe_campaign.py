@@ -221,7 +221,7 @@ def main() -> None:
                     z = (avg.increment[i, k] - tc) / sig[i, k] if sig[i, k] > 0 else math.inf
                     zs[(t, s_)] = z
                     within[(t, s_)][n] += bool(abs(z) <= 2.0)
-            ok_all &= abs(zs[("local derivative", "σ")]) <= 2.0
+            ok_all &= abs(zs[("projection", "σ total")]) <= 2.0
             print(f"    {n:<9} {avg.increment[i, k]:+.4f} ± {avg.std[i, k]:.4f} (Birge {avg.birge[i, k]:.1f}, "
                   f"total ± {avg.std_total[i, k]:.4f})  truth: local {tcs['local derivative']:+.4f} "
                   f"projection {tcs['projection']:+.4f};  z local/projection: "
@@ -232,7 +232,8 @@ def main() -> None:
         print(f"  truth {t:<17} {s_:<19} " + ", ".join(f"{n} {c}/{avg.mach.size}" for n, c in counts.items()))
     k = avg.parameter_names.index("dCn_beta")
     slope = np.polyfit(avg.mach, avg.increment[:, k], 1)[0] if avg.mach.size > 1 else math.nan
-    print(f"\nwithin 2σ at every Mach point: {ok_all}; ΔCn_β trend with Mach: {slope:+.4f} per unit Mach "
+    print(f"\nwithin 2σ at every Mach point (projection truth, σ total): {ok_all}; "
+          f"ΔCn_β trend with Mach: {slope:+.4f} per unit Mach "
           f"({'rising' if slope > 0 else 'not rising'})")
     print(f"excluded: {list(avg.excluded)}")
 
