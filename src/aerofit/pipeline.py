@@ -52,7 +52,7 @@ from threadpoolctl import threadpool_limits
 from ._cliutil import _clean
 from .aero.model import AeroModel
 from .aircraft import Aircraft
-from .errors import AerofitError, DataError, EstimationError, SchemaError, SimulationError, suggest
+from .errors import AerofitError, DataError, SchemaError, suggest
 from .parallel import Engine, TaskFailure, local_database, revision_of_run
 
 log = logging.getLogger(__name__)
@@ -368,7 +368,7 @@ def _reconstruct_stored(item: tuple[str, int], db_path: str, run_id: str, aircra
     return db.add_derived(mid, reconstruct(db.maneuver(mid, parent), aircraft).data, parent, run_id, "reconstruct")
 
 
-_OE_UNCERTAINTY = ("calibration", "turbulence")
+_OE_UNCERTAINTY = ("calibration", "turbulence")  # estimate.oe_uncertainty.SOURCES, without importing it here
 
 
 def _output_error_stored(item: tuple[str, int], db_path: str, run_id: str, model: AeroModel, aircraft: Aircraft,
@@ -382,35 +382,9 @@ def _output_error_stored(item: tuple[str, int], db_path: str, run_id: str, model
     man = db.maneuver(mid, rev)
     r = estimator.fit(model, [man], aircraft, **dict(sim_options))
     if r.success and uncertainty:
-        from .estimate.oe_calibration import propagate_calibration
-        from .estimate.oe_turbulence import propagate_turbulence
-        from .preprocess import Calibration
+        from .estimate.oe_uncertainty import propagate_uncertainty
 
-        rec = db.calibration_for(mid)
-        cal = Calibration.from_dict(rec.payload) if rec is not None and rec.payload.get("success") else None
-
-        def noted(what: str, fn: Callable[[], Any]) -> Any:
-            """The propagation's result, or the fit as it is with the reason in its message (a
-            gust history the fitted model cannot fly must not cost the maneuver its estimate)."""
-            try:
-                return fn()
-            except (EstimationError, SimulationError) as exc:
-                log.warning("output error %s: %s not propagated: %s", mid, what, exc)
-                return dc_replace(r, message=f"{r.message}; {what} uncertainty not propagated: {exc}")
-
-        if "calibration" in uncertainty and cal is not None:
-            r = noted("calibration", lambda: propagate_calibration(
-                estimator, r, model, man, db.maneuver(mid, "preprocess"), cal, aircraft, **dict(sim_options)))
-        if "turbulence" in uncertainty:
-            # the calibrated wind follows the gusts slower than the calibration's wind-spline knots:
-            # the residuals (and so the intensity) hold only the faster ones; the effect on the
-            # estimates is that of the whole spectrum (the splines' slow estimates are shrunk and
-            # noisy: crediting them in full gave σ 2-3x smaller at Mach 0.23, docs/STATUS.md)
-            spacing = None
-            if cal is not None and sim_options.get("calibrated_wind") and cal.options.get("wind_variation"):
-                spacing = cal.options.get("wind_knot_spacing")
-            r = noted("turbulence", lambda: propagate_turbulence(
-                estimator, r, model, man, aircraft, draws=draws, resolved_spacing=spacing, **dict(sim_options)))
+        r = propagate_uncertainty(db, estimator, r, model, man, aircraft, uncertainty, draws=draws, **dict(sim_options))
     db.save_result(run_id, f"output_error/{mid}", r.to_dict())
     return r
 

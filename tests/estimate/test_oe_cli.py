@@ -5,6 +5,7 @@ test_output_error.py (Cn_beta = 0.10, Cn_r = -0.15); the stored starting model i
 """
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -105,3 +106,23 @@ def test_fit_oe_joint_from_stored_model_and_errors(db, capsys):
     assert rc == 1 and "Cn_beta" in capsys.readouterr().err  # suggests the close name
     rc = main(["--db", str(db / "db"), "fit-oe", str(db / "ee.toml"), "--group", "CCGU-lat", "-e", "x=Cn"])
     assert rc == 1 and "NAME=COEF:REGRESSOR" in capsys.readouterr().err
+
+
+def test_fit_oe_carries_turbulence_into_the_standard_errors(db, capsys):
+    out = db / "unc.json"
+    rc = main(["--db", str(db / "db"), "-q", "fit-oe", str(db / "ee.toml"), "--group", "CCGU-lat", "--each",
+               "-e", "Cn_beta", "-e", "Cn_r", "--cost", "wls", "--no-save", "--uncertainty", "calibration,turbulence",
+               "--turbulence-draws", "3", "--json", str(out)])
+    assert rc == 0
+    res = json.loads(out.read_text())
+    for r in res["results"]:  # no calibration record in this database: the turbulence only
+        assert r["turbulence"]["draws"] == 3 and "calibration" not in r
+        p = r["parameters"]["Cn_beta"]
+        assert p["std_total"] == pytest.approx(math.hypot(p["std_colored"], p["std_turbulence"]), rel=1e-9)
+    assert all(t is not None for t in res["mach_average"]["parameters"]["Cn_beta"]["std_total"])
+    rc = main(["--db", str(db / "db"), "fit-oe", str(db / "ee.toml"), "--group", "CCGU-lat", "-e", "Cn_beta",
+               "--uncertainty", "turbulence"])
+    assert rc == 1 and "--each" in capsys.readouterr().err
+    rc = main(["--db", str(db / "db"), "fit-oe", str(db / "ee.toml"), "--group", "CCGU-lat", "--each", "-e", "Cn_beta",
+               "--uncertainty", "turbulenc"])
+    assert rc == 1 and "turbulence" in capsys.readouterr().err

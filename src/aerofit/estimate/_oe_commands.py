@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from .._cliutil import add_json_option, console, progress, write_json
-from ..errors import EstimationError
+from ..errors import EstimationError, suggest
 
 log = logging.getLogger(__name__)
 
@@ -49,6 +49,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--trim", choices=("longitudinal", "general", "none"), default="longitudinal")
     p.add_argument("--controls", choices=("about_trim", "recorded"), default="about_trim")
     p.add_argument("--thrust", choices=("recorded", "engine", "none"), default="recorded")
+    p.add_argument("--uncertainty", metavar="LIST", default="",
+                   help="with --each: also carry into each σ (std_total) the maneuver's calibration record "
+                        "('calibration') and simulated turbulence ('turbulence'), e.g. calibration,turbulence")
+    p.add_argument("--turbulence-draws", type=int, default=16, metavar="N", help="gust histories per maneuver (16)")
+    p.add_argument("--calibrated-wind", action="store_true",
+                   help="fly each maneuver in its wind_n/e/d channels (what calibrate writes)")
     p.add_argument("--solver", choices=("nl2sol", "trf", "lm"), default="nl2sol")
     p.add_argument("--max-iterations", type=int, default=50)
     p.add_argument("--aircraft", metavar="NAME", help="stored aircraft (default: from the maneuvers)")
@@ -135,7 +141,18 @@ def cmd_fit_oe(args: argparse.Namespace) -> int:
                                initial_states=_list(args.initial_states), output_biases=_list(args.output_biases),
                                solver=args.solver, max_iterations=args.max_iterations)
     sim_options = {"trim": args.trim, "controls": args.controls, "thrust": args.thrust,
-                   "measured_states": _list(args.measured_states), "hold_states": _list(args.hold_states)}
+                   "measured_states": _list(args.measured_states), "hold_states": _list(args.hold_states),
+                   "calibrated_wind": bool(args.calibrated_wind)}
+    uncertainty = _list(args.uncertainty)
+    if uncertainty and not args.each:
+        raise EstimationError("--uncertainty works maneuver by maneuver: add --each")
+    from .oe_uncertainty import SOURCES, propagate_uncertainty
+
+    for u in uncertainty:
+        if u not in SOURCES:
+            raise EstimationError(f"--uncertainty {u!r}{suggest(u, SOURCES)}; allowed: {list(SOURCES)}")
+    if args.turbulence_draws < 2:
+        raise EstimationError(f"--turbulence-draws must be at least 2, got {args.turbulence_draws}")
     with Database.open(args.db) as db:
         model, stored = _load_model(db, args.model)
         ids = list(args.maneuver) if args.maneuver else db.group(args.group)
@@ -144,7 +161,8 @@ def cmd_fit_oe(args: argparse.Namespace) -> int:
         mans = [db.maneuver(i, args.revision) for i in progress(ids, "loading maneuvers", quiet=args.quiet)]
         ac_name = args.aircraft or (mans[0].meta.aircraft or None)
         aircraft = db.aircraft(ac_name)
-        settings = {**est.settings(), **sim_options, "each": args.each, "revision": args.revision}
+        settings = {**est.settings(), **sim_options, "each": args.each, "revision": args.revision,
+                    **({"uncertainty": uncertainty, "turbulence_draws": args.turbulence_draws} if uncertainty else {})}
         run_id = db.start_run("fit-oe", settings, {"model": args.model, "group": args.group, "maneuvers": ids})
         status = "failed"
         results: list[Any] = []
@@ -155,7 +173,9 @@ def cmd_fit_oe(args: argparse.Namespace) -> int:
             if args.each:
                 for man in progress(mans, "output error per maneuver", quiet=args.quiet):
                     try:
-                        results.append(est.fit(model, [man], aircraft, **sim_options))
+                        r = est.fit(model, [man], aircraft, **sim_options)
+                        results.append(propagate_uncertainty(db, est, r, model, man, aircraft, uncertainty,
+                                                             draws=args.turbulence_draws, **sim_options))
                     except EstimationError as exc:  # setup failure of one maneuver: reported, others go on
                         failures.append(f"{man.id}: {exc}")
                         log.error("maneuver %s: %s", man.id, exc)

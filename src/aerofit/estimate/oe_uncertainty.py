@@ -1,0 +1,68 @@
+"""What an output-error fit's standard errors also carry: the pipeline's and ``fit-oe``'s step.
+
+``sources`` names them (:data:`SOURCES`): ``"calibration"`` -- the maneuver's calibration record
+in the database, propagated from the revision it corrected (``preprocess``) by
+:func:`aerofit.estimate.oe_calibration.propagate_calibration`; ``"turbulence"`` -- gusts the fit
+does not model, :func:`aerofit.estimate.oe_turbulence.propagate_turbulence` (the intensity from
+what the calibrated wind cannot follow when the fit flies in it).  A propagation that fails (a
+gust history the fitted model cannot fly, a missing revision) leaves the fit as it was, with the
+reason in its ``message``: it must not cost the maneuver its estimate.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+from typing import Any
+
+from ..aero.model import AeroModel
+from ..errors import DataError, EstimationError, SimulationError
+from ..store.records import Maneuver
+from .output_error import OutputErrorEstimator, OutputErrorResult
+
+log = logging.getLogger(__name__)
+
+__all__ = ["SOURCES", "propagate_uncertainty"]
+
+SOURCES = ("calibration", "turbulence")
+
+
+def propagate_uncertainty(db: Any, estimator: OutputErrorEstimator, result: OutputErrorResult, model: AeroModel,
+                          maneuver: Maneuver, aircraft: Any, sources: Sequence[str], *, draws: int = 16,
+                          **sim_options: Any) -> OutputErrorResult:
+    """*result* (``estimator.fit(model, [maneuver], aircraft, **sim_options)``) with *sources* propagated."""
+    from ..preprocess import Calibration
+    from . import oe_calibration, oe_turbulence
+
+    for s in sources:
+        if s not in SOURCES:
+            raise EstimationError(f"unknown uncertainty source {s!r}; allowed: {list(SOURCES)}")
+    if not result.success or not sources:
+        return result
+    mid = maneuver.id
+    rec = db.calibration_for(mid)
+    cal = Calibration.from_dict(rec.payload) if rec is not None and rec.payload.get("success") else None
+    r = result
+
+    def noted(what: str, fn: Callable[[], OutputErrorResult]) -> OutputErrorResult:
+        try:
+            return fn()
+        except (EstimationError, SimulationError, DataError) as exc:
+            log.warning("output error %s: %s uncertainty not propagated: %s", mid, what, exc)
+            return replace(r, message=f"{r.message}; {what} uncertainty not propagated: {exc}")
+
+    if "calibration" in sources and cal is not None:
+        r = noted("calibration", lambda: oe_calibration.propagate_calibration(
+            estimator, r, model, maneuver, db.maneuver(mid, "preprocess"), cal, aircraft, **sim_options))
+    if "turbulence" in sources:
+        # flown in the calibrated wind, which follows the gusts slower than the calibration's
+        # wind-spline knots: the residuals (and so the intensity) hold only the faster ones; the
+        # effect on the estimates is that of the whole spectrum (the splines' slow estimates are
+        # shrunk and noisy: crediting them in full gave σ 2-3x smaller at Mach 0.23, docs/STATUS.md)
+        spacing = None
+        if cal is not None and sim_options.get("calibrated_wind") and cal.options.get("wind_variation"):
+            spacing = cal.options.get("wind_knot_spacing")
+        r = noted("turbulence", lambda: oe_turbulence.propagate_turbulence(
+            estimator, r, model, maneuver, aircraft, draws=draws, resolved_spacing=spacing, **sim_options))
+    return r
