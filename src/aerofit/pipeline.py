@@ -52,7 +52,7 @@ from threadpoolctl import threadpool_limits
 from ._cliutil import _clean
 from .aero.model import AeroModel
 from .aircraft import Aircraft
-from .errors import AerofitError, DataError, SchemaError, suggest
+from .errors import AerofitError, DataError, EstimationError, SchemaError, suggest
 from .parallel import Engine, TaskFailure, local_database, revision_of_run
 
 log = logging.getLogger(__name__)
@@ -166,10 +166,13 @@ class CampaignSpec:
         check(est, {"base_groups", "holdout_types"}, "estimation")
         oe = dict(doc.get("output_error", {}))
         check(oe, {"estimate", "outputs", "maneuver_types", "uncertainty", "turbulence_draws"}, "output_error")
-        for u in oe.get("uncertainty", ()):
-            if u not in _OE_UNCERTAINTY:
-                raise SchemaError(f"{where}: [output_error] uncertainty {u!r}{suggest(str(u), _OE_UNCERTAINTY)}; "
-                                  f"allowed: {list(_OE_UNCERTAINTY)}")
+        if oe.get("uncertainty"):
+            from .estimate.oe_uncertainty import check_sources
+
+            try:
+                check_sources(oe["uncertainty"], "[output_error] uncertainty")
+            except EstimationError as exc:
+                raise SchemaError(f"{where}: {exc}") from None
         draws = oe.get("turbulence_draws", 16)
         if not isinstance(draws, int) or isinstance(draws, bool) or draws < 2:
             raise SchemaError(f"{where}: [output_error] turbulence_draws must be an integer >= 2, got {draws!r}")
@@ -366,9 +369,6 @@ def _reconstruct_stored(item: tuple[str, int], db_path: str, run_id: str, aircra
     if rev is not None:
         return rev
     return db.add_derived(mid, reconstruct(db.maneuver(mid, parent), aircraft).data, parent, run_id, "reconstruct")
-
-
-_OE_UNCERTAINTY = ("calibration", "turbulence")  # estimate.oe_uncertainty.SOURCES, without importing it here
 
 
 def _output_error_stored(item: tuple[str, int], db_path: str, run_id: str, model: AeroModel, aircraft: Aircraft,

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from .._cliutil import add_json_option, console, progress, write_json
-from ..errors import EstimationError, suggest
+from ..errors import EstimationError
 
 log = logging.getLogger(__name__)
 
@@ -146,11 +146,9 @@ def cmd_fit_oe(args: argparse.Namespace) -> int:
     uncertainty = _list(args.uncertainty)
     if uncertainty and not args.each:
         raise EstimationError("--uncertainty works maneuver by maneuver: add --each")
-    from .oe_uncertainty import SOURCES, propagate_uncertainty
+    from .oe_uncertainty import check_sources, propagate_uncertainty
 
-    for u in uncertainty:
-        if u not in SOURCES:
-            raise EstimationError(f"--uncertainty {u!r}{suggest(u, SOURCES)}; allowed: {list(SOURCES)}")
+    check_sources(uncertainty, "--uncertainty")
     if args.turbulence_draws < 2:
         raise EstimationError(f"--turbulence-draws must be at least 2, got {args.turbulence_draws}")
     with Database.open(args.db) as db:

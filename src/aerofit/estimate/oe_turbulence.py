@@ -132,10 +132,10 @@ def propagate_turbulence(
 
         slow = wind_spline(t, float(resolved_spacing))[1]
 
-    def moves(fast: bool) -> tuple[np.ndarray, list[list[np.ndarray]]]:
-        """Unit-intensity gusts (less their slow part when *fast*): the estimate's moves and what
-        the moved model leaves in the residual (the moves scale with the intensity)."""
-        perturbed = []
+    def gusty_data(fast: bool) -> list[list[Maneuver]]:
+        """The maneuver plus each unit-intensity gust history's output response (less the gusts'
+        slow part when *fast*); the estimate's moves on them scale with the intensity."""
+        out = []
         for d in range(draws):
             g = dryden_gusts(t, V, h, Dryden(intensity=1.0, seed=seed + d))
             if fast and slow is not None:
@@ -147,16 +147,17 @@ def propagate_turbulence(
                 v = np.array(th[o], float)
                 v[:n] += y[:n, j] - nominal[:n, j]
                 chans[o] = v
-            perturbed.append([Maneuver(maneuver.meta, th.with_channels(chans))])
-        out: tuple[np.ndarray, list[list[np.ndarray]]] = estimator.data_sensitivity(
-            result, model, [maneuver], perturbed, aircraft, with_residuals=True, **sim_options)
+            out.append([Maneuver(maneuver.meta, th.with_channels(chans))])
         return out
 
-    if slow is None or credit_resolved:
-        dz, left = moves(fast=slow is not None)
-    else:  # the intensity from what the residuals hold, the effect on the estimates of all of it
-        dz = moves(fast=False)[0]
-        left = moves(fast=True)[1] if intensity is None else []
+    # the effect on the estimates: the whole spectrum unless credited; the intensity: from what
+    # the residuals hold (both from one data_sensitivity call when they differ)
+    effect = gusty_data(fast=slow is not None and credit_resolved)
+    seen = [] if slow is None or credit_resolved or intensity is not None else gusty_data(fast=True)
+    dz_all, left_all = estimator.data_sensitivity(result, model, [maneuver], effect + seen, aircraft,
+                                                  with_residuals=True, **sim_options)
+    dz = dz_all[:draws]
+    left = left_all[draws:] if seen else left_all
     mf = result.maneuvers[0]
     sigma = (turbulence_intensity(mf.measured - mf.simulated, np.array([p[0] for p in left]))
              if intensity is None else float(intensity))

@@ -17,15 +17,23 @@ from dataclasses import replace
 from typing import Any
 
 from ..aero.model import AeroModel
-from ..errors import DataError, EstimationError, SimulationError
+from ..errors import DataError, EstimationError, SimulationError, suggest
 from ..store.records import Maneuver
 from .output_error import OutputErrorEstimator, OutputErrorResult
 
 log = logging.getLogger(__name__)
 
-__all__ = ["SOURCES", "propagate_uncertainty"]
+__all__ = ["SOURCES", "check_sources", "propagate_uncertainty"]
 
 SOURCES = ("calibration", "turbulence")
+
+
+def check_sources(sources: Sequence[str], what: str = "uncertainty source") -> tuple[str, ...]:
+    """*sources* as a tuple; an unknown name raises, named as *what* calls it, with close matches."""
+    for s in sources:
+        if s not in SOURCES:
+            raise EstimationError(f"{what} {s!r}{suggest(str(s), SOURCES)}; allowed: {list(SOURCES)}")
+    return tuple(sources)
 
 
 def propagate_uncertainty(db: Any, estimator: OutputErrorEstimator, result: OutputErrorResult, model: AeroModel,
@@ -35,9 +43,7 @@ def propagate_uncertainty(db: Any, estimator: OutputErrorEstimator, result: Outp
     from ..preprocess import Calibration
     from . import oe_calibration, oe_turbulence
 
-    for s in sources:
-        if s not in SOURCES:
-            raise EstimationError(f"unknown uncertainty source {s!r}; allowed: {list(SOURCES)}")
+    check_sources(sources)
     if not result.success or not sources:
         return result
     mid = maneuver.id

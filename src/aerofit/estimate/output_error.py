@@ -778,18 +778,24 @@ class OutputErrorEstimator:
                                       f"{suggest(s, problem.initial_state_names)}; supported: {problem.initial_state_names}")
         return _Fit(self, problem, unk, model).run()
 
+    def _fit_at(self, result: OutputErrorResult, model2: AeroModel, maneuvers: Sequence[Any], aircraft: Any,
+                sim_options: Mapping[str, Any]) -> tuple[_Fit, np.ndarray]:
+        """The fit machinery on *maneuvers* (prepared model *model2*) and *result*'s unknown vector."""
+        from ._oe_sim import AerofitSimProblem
+
+        problem = AerofitSimProblem(model2, maneuvers, aircraft, outputs=self.outputs, **sim_options)
+        f = _Fit(self, problem, _resolve(model2, self.estimate), model2)
+        z = np.concatenate([np.asarray(result.increment, float), np.asarray(result.nuisance, float)])
+        if z.size != f.nz or f.ny != len(result.output_names):
+            raise EstimationError(f"result has {z.size} unknowns and {len(result.output_names)} outputs; this "
+                                  f"estimator on these data has {f.nz} and {f.ny}")
+        return f, z
+
     def simulated_outputs(self, result: OutputErrorResult, model: AeroModel, maneuvers: Sequence[Any], aircraft: Any,
                           **sim_options: Any) -> list[np.ndarray]:
         """The fitted outputs (n, n_y) per maneuver at *result*'s estimate (biases included), on
         *maneuvers* -- the fitted ones, or the same with other inputs (e.g. gust channels)."""
-        from ._oe_sim import AerofitSimProblem
-
-        model2 = self.prepare_model(model)
-        problem = AerofitSimProblem(model2, maneuvers, aircraft, outputs=self.outputs, **sim_options)
-        f = _Fit(self, problem, _resolve(model2, self.estimate), model2)
-        z = np.concatenate([np.asarray(result.increment, float), np.asarray(result.nuisance, float)])
-        if z.size != f.nz:
-            raise EstimationError(f"result has {z.size} unknowns, this estimator and data give {f.nz}")
+        f, z = self._fit_at(result, self.prepare_model(model), maneuvers, aircraft, sim_options)
         raw = f.raw_at(z, "simulate")
         if raw is None:
             raise EstimationError("the simulation diverged at the estimate: " + "; ".join(str(d) for d in f.divergences[-3:]))
@@ -816,21 +822,18 @@ class OutputErrorEstimator:
             (measured − simulated) after the step, (n, n_y), NaN where a sample is missing:
             what of the data change the re-fitted model does not absorb.
         """
-        from ._oe_sim import AerofitSimProblem
-
         model2 = self.prepare_model(model)
         noise = np.asarray(result.weight_std if np.size(result.weight_std) else result.noise_std, float)
-        z = np.concatenate([np.asarray(result.increment, float), np.asarray(result.nuisance, float)])
-        if not np.all(np.isfinite(z)) or not np.all(np.isfinite(noise)):
+        if not np.all(np.isfinite(result.increment)) or not np.all(np.isfinite(result.nuisance)) \
+                or not np.all(np.isfinite(noise)):
             raise EstimationError("data_sensitivity needs a result with finite estimates and noise levels")
 
         def fit_of(mans: Sequence[Any]) -> _Fit:
-            problem = AerofitSimProblem(model2, mans, aircraft, outputs=self.outputs, **sim_options)
-            f = _Fit(self, problem, _resolve(model2, self.estimate), model2)
-            if f.nz != z.size or f.ny != len(result.output_names):
-                raise EstimationError(f"result has {z.size} unknowns, this estimator and data give {f.nz}")
+            f, _ = self._fit_at(result, model2, mans, aircraft, sim_options)
             f.sqrt_w = 1.0 / np.broadcast_to(noise, (f.M, f.ny))
             return f
+
+        z = np.concatenate([np.asarray(result.increment, float), np.asarray(result.nuisance, float)])
 
         def weighted_errors(f: _Fit, valid: list[np.ndarray]) -> list[np.ndarray]:
             raw = f.raw_at(z, "data")
@@ -1578,7 +1581,7 @@ def average_by_mach(results: Sequence[Any], parameters: Sequence[str] | None = N
         members.append(tuple(mid for r in g for mid in r.maneuver_ids))
         for k, n in enumerate(names):
             vals, sig, refs = [], [], []
-            cals: list[tuple[str, dict[str, float], np.ndarray, list[str]] | None] = []
+            cals: list[_CalRow | None] = []
             turb: list[float] = []  # σ from turbulence: a different realization in every maneuver
             for r in g:
                 if n not in r.parameter_names:
@@ -1615,30 +1618,27 @@ def average_by_mach(results: Sequence[Any], parameters: Sequence[str] | None = N
     return MachAverage(machs, names, inc, std, scat, cnt, ref, tuple(members), tuple(excluded), terms, birge, std_tot)
 
 
-def _calibration_row(r: OutputErrorResult, j: int) -> tuple[str, dict[str, float], np.ndarray, list[str]] | None:
-    """(block, {name: ∂increment_j/∂name}, covariance, names) of a result's propagated calibration."""
+_CalRow = tuple[str, list[str], np.ndarray, np.ndarray]  # block, parameter names, ∂increment_j/∂name, covariance
+
+
+def _calibration_row(r: OutputErrorResult, j: int) -> _CalRow | None:
+    """A result's propagated calibration, for its aero parameter *j*."""
     if not r.calibration:
         return None
-    names = [str(n) for n in r.calibration["names"]]
-    G = np.asarray(r.calibration["sensitivity"], float)
-    return (str(r.calibration.get("block", "")), dict(zip(names, G[j].tolist(), strict=True)),
-            np.asarray(r.calibration["cov"], float), names)
+    return (str(r.calibration.get("block", "")), [str(n) for n in r.calibration["names"]],
+            np.asarray(r.calibration["sensitivity"], float)[j], np.asarray(r.calibration["cov"], float))
 
 
-def _total_std(w: np.ndarray, var: np.ndarray, cals: Sequence[tuple[str, dict[str, float], np.ndarray, list[str]] | None]
-               ) -> float:
-    n = len(w)
+def _total_std(w: np.ndarray, var: np.ndarray, cals: Sequence[_CalRow | None]) -> float:
+    """σ of Σ w c / Σ w with C = diag(var) + the calibration covariances (same block: through the
+    parameters the two maneuvers share; a calibration's covariance is of its own parameters)."""
     C = np.diag(var)
-    for a in range(n):
-        for b in range(n):
-            ca, cb = cals[a], cals[b]
+    for a, ca in enumerate(cals):
+        for b, cb in enumerate(cals):
             if ca is None or cb is None or (a != b and ca[0] != cb[0]):
                 continue
-            common = [x for x in ca[3] if x in cb[1]] if a != b else ca[3]
-            if not common:
-                continue
-            ia = [ca[3].index(x) for x in common]
-            ga = np.array([ca[1][x] for x in common])
-            gb = np.array([cb[1][x] for x in common])
-            C[a, b] += float(ga @ ca[2][np.ix_(ia, ia)] @ gb)
+            common = [x for x in ca[1] if x in cb[1]]
+            ia = [ca[1].index(x) for x in common]
+            ib = [cb[1].index(x) for x in common]
+            C[a, b] += float(ca[2][ia] @ ca[3][np.ix_(ia, ia)] @ cb[2][ib])
     return float(math.sqrt(max(float(w @ C @ w), 0.0)) / np.sum(w))
