@@ -591,6 +591,11 @@ def eval_term_aero_rates(x, theta, active, ca, out):  # type: ignore[no-untyped-
 #   whose regressor is c·adothat or c·bdothat (group, slot, variable, pf offset at interval 0,
 #   stride), then the general terms (kind 2) and among them those that use the rates.
 _H_NLIN, _H_NGRP, _H_NENT, _H_NSOLO, _H_NRENT, _H_NGEN, _H_NGENR, _H_THC, _H_NTHC = range(9)
+#: Indices computed at run time are cast to unsigned in the evaluation (``x[_ix(v)]``): numba
+#: then emits no negative-index wraparound (a compare and conditional move on every load's
+#: address); measured 6 % of a whole RK4 step with the S-3B truth model.  Mixed
+#: unsigned/signed arithmetic would give floats in numba, so the cast is at the index.
+_ix = np.uint64
 _HDR = 10
 _SOLO = 7
 
@@ -750,35 +755,37 @@ def make_plan(theta, active, ca):  # type: ignore[no-untyped-def]
 def _locate(ca, g, x):  # type: ignore[no-untyped-def]
     """(interval, x - its left knot) of *x* on group *g*'s knots, x clamped to them: the interval
     ``aerofit.aero.compiled._basis`` picks, #{knots[1 .. K-2] < x}, by table and correction."""
-    K = ca.g_nk[g]
-    k0 = ca.g_knots[g, 0]
-    k1 = ca.g_knots[g, K - 1]
+    gi = _ix(g)
+    K = ca.g_nk[gi]
+    k0 = ca.g_knots[gi, 0]
+    k1 = ca.g_knots[gi, _ix(K - 1)]
     xv = x if x > k0 else k0  # NaN -> k0 (keeps the index in range; the state check flags NaN)
     xv = xv if xv < k1 else k1
-    c = int((xv - k0) * ca.g_inv[g])
-    nc = ca.g_ncell[g]
+    c = int((xv - k0) * ca.g_inv[gi])
+    nc = ca.g_ncell[gi]
     if c > nc - 1:
         c = nc - 1
-    s = ca.g_cell[g, c]
-    while s < K - 2 and ca.g_knots[g, s + 1] < xv:
+    s = ca.g_cell[gi, _ix(c)]
+    while s < K - 2 and ca.g_knots[gi, _ix(s + 1)] < xv:
         s += 1
-    while s > 0 and ca.g_knots[g, s] >= xv:
+    while s > 0 and ca.g_knots[gi, _ix(s)] >= xv:
         s -= 1
-    return s, xv - ca.g_knots[g, s]
+    return s, xv - ca.g_knots[gi, _ix(s)]
 
 
 @njit(cache=True, error_model="numpy", nogil=True, inline="always")
 def _monomials(x, ca, i):  # type: ignore[no-untyped-def]
     """Regressor of term *i*: the sum of its monomials of atoms."""
     reg = 0.0
-    for m in range(ca.t_mono[i], ca.t_mono[i + 1]):
-        v = ca.m_coef[m]
+    for m in range(ca.t_mono[_ix(i)], ca.t_mono[_ix(i + 1)]):
+        mi = _ix(m)
+        v = ca.m_coef[mi]
         for a in range(ca.m_var.shape[1]):
-            iv = ca.m_var[m, a]
+            iv = ca.m_var[mi, a]
             if iv < 0:
                 break
-            f = ca.m_fn[m, a]
-            xv = x[iv]
+            f = ca.m_fn[mi, a]
+            xv = x[_ix(iv)]
             if f == 0:
                 v *= xv
             elif f == 1:
@@ -807,61 +814,61 @@ def plan_eval(x, plan, active, ca, out, cs, sn):  # type: ignore[no-untyped-def]
     nlin = pi[_H_NLIN]
     c0, c1, c2, c3, c4, c5 = pf[0], pf[1], pf[2], pf[3], pf[4], pf[5]
     for j in range(nlin):
-        v = pi[_HDR + j]
-        xv = x[v]
-        o = 6 + 6 * v
+        v = pi[_ix(_HDR + j)]
+        xv = x[_ix(v)]
+        o = _ix(6 + 6 * v)
         c0 += pf[o] * xv
-        c1 += pf[o + 1] * xv
-        c2 += pf[o + 2] * xv
-        c3 += pf[o + 3] * xv
-        c4 += pf[o + 4] * xv
-        c5 += pf[o + 5] * xv
+        c1 += pf[o + _ix(1)] * xv
+        c2 += pf[o + _ix(2)] * xv
+        c3 += pf[o + _ix(3)] * xv
+        c4 += pf[o + _ix(4)] * xv
+        c5 += pf[o + _ix(5)] * xv
     out[0], out[1], out[2], out[3], out[4], out[5] = c0, c1, c2, c3, c4, c5
     ngrp = pi[_H_NGRP]
-    rg = _HDR + nlin
-    re0 = rg + 4 * ngrp
+    rg = _ix(_HDR + nlin)
+    re0 = rg + _ix(4 * ngrp)
     for _j in range(ngrp):
-        g, neg, base, first = pi[rg], pi[rg + 1], pi[rg + 2], pi[rg + 3]
-        rg += 4
-        s, dx = _locate(ca, g, x[ca.g_var[g]])
-        o = base + 4 * neg * s
-        r = re0 + 3 * first
+        g, neg, base, first = pi[rg], pi[rg + _ix(1)], pi[rg + _ix(2)], pi[rg + _ix(3)]
+        rg += _ix(4)
+        s, dx = _locate(ca, g, x[_ix(ca.g_var[_ix(g)])])
+        o = _ix(base + 4 * neg * s)
+        r = re0 + _ix(3 * first)
         cur = pi[r]
         acc = 0.0
         for _e in range(neg):
-            val = ((pf[o] * dx + pf[o + 1]) * dx + pf[o + 2]) * dx + pf[o + 3]
-            rv = pi[r + 1]
+            val = ((pf[o] * dx + pf[o + _ix(1)]) * dx + pf[o + _ix(2)]) * dx + pf[o + _ix(3)]
+            rv = pi[r + _ix(1)]
             if rv >= 0:
-                val *= x[rv]
+                val *= x[_ix(rv)]
             elif rv == -2:
-                val *= _monomials(x, ca, pi[r + 2])
+                val *= _monomials(x, ca, pi[r + _ix(2)])
             if pi[r] != cur:
-                out[cur] += acc
+                out[_ix(cur)] += acc
                 cur = pi[r]
                 acc = 0.0
             acc += val
-            o += 4
-            r += 3
-        out[cur] += acc
-    r = re0 + 3 * pi[_H_NENT]
+            o += _ix(4)
+            r += _ix(3)
+        out[_ix(cur)] += acc
+    r = re0 + _ix(3 * pi[_H_NENT])
     for _e in range(pi[_H_NSOLO]):
-        v1 = pi[r + 3]
+        v1 = pi[r + _ix(3)]
         if v1 >= 0:
-            a = x[v1]
-            a = abs(a) if pi[r + 4] == 1 else a
-            v2 = pi[r + 5]
+            a = x[_ix(v1)]
+            a = abs(a) if pi[r + _ix(4)] == 1 else a
+            v2 = pi[r + _ix(5)]
             if v2 >= 0:
-                b = x[v2]
-                a *= abs(b) if pi[r + 6] == 1 else b
+                b = x[_ix(v2)]
+                a *= abs(b) if pi[r + _ix(6)] == 1 else b
         else:
-            a = _monomials(x, ca, pi[r + 2])
-        out[pi[r]] += pf[pi[r + 1]] * a
-        r += _SOLO
+            a = _monomials(x, ca, pi[r + _ix(2)])
+        out[_ix(pi[r])] += pf[_ix(pi[r + _ix(1)])] * a
+        r += _ix(_SOLO)
     ngen = pi[_H_NGEN]
     if ngen > 0:
-        r += 5 * pi[_H_NRENT]
+        r += _ix(5 * pi[_H_NRENT])
         thc = pf[pi[_H_THC]:pi[_H_THC] + pi[_H_NTHC]]
-        g0, g1, g2, g3, g4, g5 = _general(x, thc, active, ca, pi[r:r + ngen], ngen < 0)  # False (see _general)
+        g0, g1, g2, g3, g4, g5 = _general(x, thc, active, ca, pi[r:r + _ix(ngen)], ngen < 0)  # False (see _general)
         out[0] += g0
         out[1] += g1
         out[2] += g2
@@ -883,13 +890,13 @@ def plan_eval_rates(x, plan, active, ca, out, cs, sn):  # type: ignore[no-untype
     c3 = pf[oa + 3] * a + pf[ob + 3] * b
     c4 = pf[oa + 4] * a + pf[ob + 4] * b
     c5 = pf[oa + 5] * a + pf[ob + 5] * b
-    r = _HDR + pi[_H_NLIN] + 4 * pi[_H_NGRP] + 3 * pi[_H_NENT] + _SOLO * pi[_H_NSOLO]
+    r = _ix(_HDR + pi[_H_NLIN] + 4 * pi[_H_NGRP] + 3 * pi[_H_NENT] + _SOLO * pi[_H_NSOLO])
     for _j in range(pi[_H_NRENT]):
-        s, dx = _locate(ca, pi[r], x[ca.g_var[pi[r]]])
-        o = pi[r + 3] + pi[r + 4] * s
-        val = (((pf[o] * dx + pf[o + 1]) * dx + pf[o + 2]) * dx + pf[o + 3]) * x[pi[r + 2]]
-        sl = pi[r + 1]
-        r += 5
+        s, dx = _locate(ca, pi[r], x[_ix(ca.g_var[_ix(pi[r])])])
+        o = _ix(pi[r + _ix(3)] + pi[r + _ix(4)] * s)
+        val = (((pf[o] * dx + pf[o + _ix(1)]) * dx + pf[o + _ix(2)]) * dx + pf[o + _ix(3)]) * x[_ix(pi[r + _ix(2)])]
+        sl = pi[r + _ix(1)]
+        r += _ix(5)
         if sl == 0:
             c0 += val
         elif sl == 1:
@@ -904,9 +911,9 @@ def plan_eval_rates(x, plan, active, ca, out, cs, sn):  # type: ignore[no-untype
             c5 += val
     ngenr = pi[_H_NGENR]
     if ngenr > 0:
-        r += pi[_H_NGEN]
+        r += _ix(pi[_H_NGEN])
         thc = pf[pi[_H_THC]:pi[_H_THC] + pi[_H_NTHC]]
-        g0, g1, g2, g3, g4, g5 = _general(x, thc, active, ca, pi[r:r + ngenr], ngenr > 0)  # True (see _general)
+        g0, g1, g2, g3, g4, g5 = _general(x, thc, active, ca, pi[r:r + _ix(ngenr)], ngenr > 0)  # True (see _general)
         c0 += g0
         c1 += g1
         c2 += g2

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from ._aero import make_plan
+from ._aero import _ix, make_plan
 from ._layout import (
     A_ALPHA,
     A_BETA,
@@ -42,7 +42,12 @@ from ._override import N_OV, apply_override, interp_override
 from .eom import derivative
 from .sensors import sensor_outputs
 
-_JIT: dict[str, Any] = dict(cache=True, error_model="numpy", nogil=True)
+# fastmath "contract" only: LLVM may fuse a multiply and an add into one FMA (one rounding instead
+# of two), nothing else of fast-math (no reassociation, no reciprocal approximations, NaN and
+# inf kept).  The derivative, the aero model and the sensors are inlined into run_core and so
+# compile under its flags: 6 % of an RK4 step with the S-3B truth model (1.31 -> 1.23 us, six
+# alternating runs on one core).
+_JIT: dict[str, Any] = dict(cache=True, error_model="numpy", nogil=True, fastmath={"contract"})
 _INL: dict[str, Any] = dict(inline="always", **_JIT)
 
 #: Python's cyclic-GC thresholds while a simulator kernel may compile (see :func:`call_kernel`).
@@ -187,10 +192,10 @@ def run_core(x0, U, OV, mask, n, dt, nsub, plan, active, ca, ac, g_n1, g_mach, g
     nin = U.shape[1]
     for k in range(n):
         # this data interval's inputs (as interp_inputs): u = ua + f du, rates du / dt
-        k0 = k if k < n - 1 else max(n - 2, 0)
+        k0 = _ix(k if k < n - 1 else max(n - 2, 0))
         for j in range(nin):
             a = U[k0, j]
-            d = U[k0 + 1, j] - a
+            d = U[k0 + _ix(1), j] - a
             ua[j] = a
             du[j] = d
             ud[j] = d / dt

@@ -38,7 +38,7 @@ import numpy as np
 from numba import njit
 
 from ..atmosphere import _H_BASE, _LAPSE, _P_BASE, _T_BASE, G0, GAMMA, R_AIR
-from ._aero import plan_eval, plan_eval_rates
+from ._aero import _ix, plan_eval, plan_eval_rates
 from ._layout import (
     A_ADOT,
     A_ALPHA,
@@ -134,16 +134,16 @@ def _axis(grid, x):  # type: ignore[no-untyped-def]
     n = grid.shape[0]
     if n == 1 or x <= grid[0]:
         return 0, 0.0
-    if x >= grid[n - 1]:
+    if x >= grid[_ix(n - 1)]:
         return n - 2, 1.0
     lo, hi = 0, n - 1
     while hi - lo > 1:
         mid = (lo + hi) // 2
-        if grid[mid] <= x:
+        if grid[_ix(mid)] <= x:
             lo = mid
         else:
             hi = mid
-    return lo, (x - grid[lo]) / (grid[lo + 1] - grid[lo])
+    return lo, (x - grid[_ix(lo)]) / (grid[_ix(lo + 1)] - grid[_ix(lo)])
 
 
 @njit(**_INL)
@@ -159,9 +159,10 @@ def thrust_at(n1, j, fj, k, fk, g_n1, g_mach, g_alt, table):  # type: ignore[no-
     """:func:`thrust_lookup` with the Mach and altitude cells (:func:`_axis`) given: the engines
     of one evaluation share them."""
     i, fi = _axis(g_n1, n1)
-    i1 = min(i + 1, g_n1.shape[0] - 1)
-    j1 = min(j + 1, g_mach.shape[0] - 1)
-    k1 = min(k + 1, g_alt.shape[0] - 1)
+    i1 = _ix(min(i + 1, g_n1.shape[0] - 1))
+    j1 = _ix(min(j + 1, g_mach.shape[0] - 1))
+    k1 = _ix(min(k + 1, g_alt.shape[0] - 1))
+    i, j, k = _ix(i), _ix(j), _ix(k)
     c00 = table[i, j, k] * (1 - fk) + table[i, j, k1] * fk
     c01 = table[i, j1, k] * (1 - fk) + table[i, j1, k1] * fk
     c10 = table[i1, j, k] * (1 - fk) + table[i1, j, k1] * fk
@@ -238,16 +239,16 @@ def derivative(x, u, ud, plan, active, ca, ac, g_n1, g_mach, g_alt, table, xdot,
     n1_last = math.nan
     thr = 0.0
     for e in range(neng):
-        o = AC_ENG0 + e * AC_ENG_STRIDE
-        n1 = u[I_N1 + e]
-        heng += ac[o + 4] * n1 * 0.01
+        o = _ix(AC_ENG0 + e * AC_ENG_STRIDE)
+        n1 = u[_ix(I_N1 + e)]
+        heng += ac[o + _ix(4)] * n1 * 0.01
         if use_table:
             if n1 != n1_last:  # engines at the same N1 give the same thrust
                 thr = thrust_at(n1, jm, fm, kh, fh, g_n1, g_mach, g_alt, table)
                 n1_last = n1
-            fx = thr * ac[o + 5]
-            fz = -thr * ac[o + 6]
-            rx, ry, rz = ac[o] - cgx, ac[o + 1] - cgy, ac[o + 2] - cgz
+            fx = thr * ac[o + _ix(5)]
+            fz = -thr * ac[o + _ix(6)]
+            rx, ry, rz = ac[o] - cgx, ac[o + _ix(1)] - cgy, ac[o + _ix(2)] - cgz
             fpx += fx
             fpz += fz
             mpx += ry * fz
