@@ -13,7 +13,11 @@ weighted least squares with the known σ (both implementations minimise the same
   finite-difference Jacobian, one trajectory at a time) around ``scipy.integrate.solve_ivp``
   (RK45, rtol 1e-10) on the same right-hand side (:func:`aerofit.sim.rhs`, the compiled 6-DOF
   derivative called from Python, RK45 max_step = one sample) and the same trim; outputs
-  computed from the states.
+  computed from the states.  Forward differences with a relative step of 1e-5: with 1e-6 the
+  integrator's error control (rtol 1e-10) left enough noise in the Jacobian that MINPACK
+  stopped on xtol short of the optimum, where exactly depending on the last bits of the
+  right-hand side (cost 2502.28 or 2502.38-2502.41 for aerofit's 2502.26, 9e-4 or 3.5e-3
+  relative apart); with 1e-5 it reaches 2502.26 either way (1e-4 / 4e-5 apart).
 
 Also measured (why batched finite differences): one batched call with the 21 trajectories of a
 central-difference Jacobian vs 21 single-trajectory calls of the same kernel.
@@ -154,7 +158,7 @@ def baseline(ac: Aircraft, man: Maneuver) -> tuple[np.ndarray, object, int, floa
     n_traj = 0
     x0 = np.array([START[p] for p in ESTIMATE])
     t0 = time.perf_counter()
-    res = least_squares(residual, x0, method="lm", x_scale="jac", diff_step=1e-6, xtol=1e-10, ftol=1e-10, gtol=1e-10)
+    res = least_squares(residual, x0, method="lm", x_scale="jac", diff_step=1e-5, xtol=1e-10, ftol=1e-10, gtol=1e-10)
     return res.x, res, n_traj, time.perf_counter() - t0, diff
 
 

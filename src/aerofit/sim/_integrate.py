@@ -42,14 +42,14 @@ from ._override import N_OV, apply_override, interp_override
 from .eom import derivative
 from .sensors import sensor_outputs
 
-# No fastmath, not even "contract" (FMA fusion): it made an RK4 step 6 % faster (1.31 -> 1.23 us,
-# S-3B truth model, one core), but the solve_ivp right-hand side the output-error benchmark's
-# SciPy baseline integrates is this kernel too, and with the changed rounding that baseline's
-# least_squares stopped on xtol short of the optimum (cost 2502.38-2502.41 against aerofit's
-# 2502.26; restarting it from there made no progress), so the estimates no longer agreed to 3
-# digits (3.5e-3 relative; 9.1e-4 without).  The baseline's end point hangs on the last bits of
-# the right-hand side; a change that alters them shows up there first.
-_JIT: dict[str, Any] = dict(cache=True, error_model="numpy", nogil=True)
+# fastmath "contract" only: LLVM may fuse a multiply and an add into one FMA (one rounding instead
+# of two), nothing else of fast-math (no reassociation, no reciprocal approximations, NaN and
+# inf kept).  The derivative, the aero model and the sensors are inlined into run_core and so
+# compile under its flags: 6 % of an RK4 step with the S-3B truth model (1.31 -> 1.23 us, six
+# alternating runs on one core).  Results change in the last bits: the output-error
+# benchmark's SciPy baseline, which integrates this kernel through solve_ivp, was sensitive to
+# them until its finite-difference step was made 1e-5 (see benchmarks/output_error.py).
+_JIT: dict[str, Any] = dict(cache=True, error_model="numpy", nogil=True, fastmath={"contract"})
 _INL: dict[str, Any] = dict(inline="always", **_JIT)
 
 #: Python's cyclic-GC thresholds while a simulator kernel may compile (see :func:`call_kernel`).
