@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from aerofit.errors import NotFoundError
 from aerofit.estimate.statistics import theil
 from aerofit.reconstruct import reconstruct
 from aerofit.reconstruct.coefficients import ReconstructOptions
@@ -58,11 +59,16 @@ def main() -> None:
     ap.add_argument("--campaign", type=Path, required=True, help="campaign folder with truth/coefficients")
     args = ap.parse_args()
     rows = []
+    skipped = []
     with Database.open(args.db) as db:
         ac = db.aircraft()
         for mid in db.ids():
-            stored = db.maneuver(mid, "reconstruct").data
-            cal = db.maneuver(mid, "calibrate").data
+            try:
+                stored = db.maneuver(mid, "reconstruct").data
+                cal = db.maneuver(mid, "calibrate").data
+            except NotFoundError as exc:  # a maneuver the pipeline left out of a stage
+                skipped.append(f"{mid}: {exc}")
+                continue
             # without the stored (smoothed) angular accelerations reconstruct differentiates p, q, r
             plain = cal.select([k for k in cal.keys() if k not in ("pdot", "qdot", "rdot")])
             raw = reconstruct(plain, ac, ReconstructOptions(derivative="deriv", smooth=False))
@@ -73,6 +79,8 @@ def main() -> None:
                 y, yp, yr = y[:n], np.asarray(stored[k], float)[:n], np.asarray(raw[k], float)[:n]
                 rows.append((mid, k, float(theil(y, yp).F), float(theil(y, yr).F), oracle_F(y, yr),
                              oracle_F(y, yr - np.mean(yr - y))))
+    for line in skipped:
+        print(f"skipped {line}")
     below = [r for r in rows if r[2] < F_MIN]
     print(f"{len(rows)} (maneuver, coefficient) pairs; pipeline F < {F_MIN:g} %: {len(below)}; "
           f"of these, the oracle bound is < {F_MIN:g} % on {sum(r[4] < F_MIN for r in below)}, "

@@ -46,6 +46,7 @@ from numba import njit
 
 from ..errors import ModelSpecError, SimulationError, suggest
 from ._layout import N_VAR, V_ADOT, V_BDOT, VARIABLES
+from ._nrt import _ix
 
 COEFFICIENTS = ("CX", "CY", "CZ", "Cl", "Cm", "Cn")
 
@@ -591,11 +592,6 @@ def eval_term_aero_rates(x, theta, active, ca, out):  # type: ignore[no-untyped-
 #   whose regressor is c·adothat or c·bdothat (group, slot, variable, pf offset at interval 0,
 #   stride), then the general terms (kind 2) and among them those that use the rates.
 _H_NLIN, _H_NGRP, _H_NENT, _H_NSOLO, _H_NRENT, _H_NGEN, _H_NGENR, _H_THC, _H_NTHC = range(9)
-#: Indices computed at run time are cast to unsigned in the evaluation (``x[_ix(v)]``): numba
-#: then emits no negative-index wraparound (a compare and conditional move on every load's
-#: address); measured 6 % of a whole RK4 step with the S-3B truth model.  Mixed
-#: unsigned/signed arithmetic would give floats in numba, so the cast is at the index.
-_ix = np.uint64
 _HDR = 10
 _SOLO = 7
 

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from ._aero import _ix, make_plan
+from ._aero import make_plan
 from ._layout import (
     A_ALPHA,
     A_BETA,
@@ -37,7 +37,7 @@ from ._layout import (
     ST_RATE,
     ST_V,
 )
-from ._nrt import borrow
+from ._nrt import _ix, borrow
 from ._override import N_OV, apply_override, interp_override
 from .eom import derivative
 from .sensors import sensor_outputs

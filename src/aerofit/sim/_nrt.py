@@ -1,4 +1,4 @@
-"""Reference-count-free array views for the hot loops of the compiled kernels.
+"""Reference-count-free array views and wraparound-free indices for the compiled kernels' hot loops.
 
 numba increments and decrements the reference count of an array (an atomic operation on its
 meminfo) wherever a function -- inlined or not -- takes it as an argument, unless its
@@ -9,10 +9,18 @@ array inside a tuple / NamedTuple -- with a null meminfo, so those operations be
 
 The view does not keep its data alive: use it only while the original array is referenced
 (inside the kernel that received the original as an argument).
+
+:data:`_ix` casts an index computed at run time to unsigned (``x[_ix(v)]``): numba emits
+negative-index wraparound (a compare and a conditional move on the load's address) for every
+signed index it cannot prove non-negative, none for unsigned ones.  In the aero evaluation,
+interval look-ups, engine table and input rows that was 13 % of an RK4 step with the S-3B
+truth model (1.53 -> 1.34 us, bit-identical).  Mixed unsigned/signed arithmetic gives floats in
+numba, so the cast goes at the index, and offsets added to an unsigned index are cast too.
 """
 
 from __future__ import annotations
 
+import numpy as np
 from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
@@ -44,3 +52,6 @@ def borrow(typingctx, obj):  # type: ignore[no-untyped-def]
             return val
         return obj(obj), codegen_tuple
     return None
+
+
+_ix = np.uint64

@@ -38,7 +38,7 @@ import numpy as np
 from numba import njit
 
 from ..atmosphere import _H_BASE, _LAPSE, _P_BASE, _T_BASE, G0, GAMMA, R_AIR
-from ._aero import _ix, plan_eval, plan_eval_rates
+from ._aero import plan_eval, plan_eval_rates
 from ._layout import (
     A_ADOT,
     A_ALPHA,
@@ -93,6 +93,7 @@ from ._layout import (
     V_RSHAT,
     V_V,
 )
+from ._nrt import _ix
 
 _HB = np.ascontiguousarray(_H_BASE, dtype=np.float64)
 _LB = np.ascontiguousarray(_LAPSE, dtype=np.float64)
