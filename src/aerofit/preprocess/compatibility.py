@@ -1408,7 +1408,7 @@ def apply_calibration(
     aircraft: Aircraft,
     *,
     maneuver_id: str | None = None,
-    derivative: DerivMethod = "fourier",
+    derivative: DerivMethod = "spectral",
     accel_at: Literal["auto", "imu", "cg"] = "auto",
 ) -> TimeHistory:
     """Corrected channels as a new history (provenance ``"compatibility"``); input untouched.

@@ -5,11 +5,18 @@ points, interior ``(-2x[i-2] - x[i-1] + x[i+1] + 2x[i+2]) / (10 dt)``, with the 
 5-point fits at the first and last two samples; it equals
 ``savgol_filter(x, 5, 2, deriv=1, delta=dt, mode="interp")``.  :func:`smooth_derivative`
 adds smoothing for angular accelerations and α̇.  SIDPAC applies *deriv* and then the global
-Fourier smoother to the derivative; here the default smooths the signal first (its noise is
-white, which the Wiener filter's flat noise floor assumes; a differentiated noise spectrum
-rises with frequency) and then applies *deriv*.  On the tests' analytic maneuvers with 0.03°/s
-gyro noise this is 10-30× more accurate than deriv-then-smooth; that order remains available
-as ``"deriv_smooth"``.
+Fourier smoother to the derivative; here the signal is smoothed first (its noise is white,
+which the Wiener filter's flat noise floor assumes; a differentiated noise spectrum rises with
+frequency).  On the tests' analytic maneuvers with 0.03°/s gyro noise this is 10-30× more
+accurate than deriv-then-smooth; that order remains available as ``"deriv_smooth"``.
+
+The default, ``"spectral"``, then differentiates the smoothed sine series term by term.
+Applying *deriv* to the smoothed signal instead (``"fourier"``) multiplies a component of
+frequency f by the 5-point stencil's gain ``(2 sin 2ωΔt + sin ωΔt) / (5ωΔt)``: 0.991 at 1 Hz and
+0.965 at 2 Hz at 50 Hz sampling.  That is a bias, not noise, and it reaches the estimates: on
+the reference campaign's cruise aileron maneuvers the roll acceleration came out 0.9–1.1 %
+small against the truth (0.4–0.5 % with ``"spectral"``, the rest being the Wiener weights), and
+the equation-error Cl_p and Cl_δa with it (−1.5 % → −1.0 %; Cm_q −7.5 % → −5.9 %, stop 16).
 """
 
 from __future__ import annotations
@@ -46,7 +53,7 @@ def deriv(x: np.ndarray, dt: float) -> np.ndarray:
 def smooth_derivative(
     x: np.ndarray,
     dt: float,
-    method: DerivMethod = "fourier",
+    method: DerivMethod = "spectral",
     *,
     cutoff: float | None = None,
     window: float = 0.2,
@@ -59,8 +66,9 @@ def smooth_derivative(
     x : ndarray, shape (n,), uniformly sampled; NaN runs (unrepaired gaps) are skipped
     dt : float [s]
     method :
-        ``"fourier"`` (default): global Fourier smoother (Wiener cut-off), then :func:`deriv`;
-        ``"spectral"``: derivative of the Fourier-smoothed series, term by term;
+        ``"spectral"`` (default): derivative of the Fourier-smoothed series (Wiener cut-off),
+        term by term;
+        ``"fourier"``: the Fourier-smoothed signal, then :func:`deriv`;
         ``"deriv_smooth"``: :func:`deriv`, then the Fourier smoother (SIDPAC's order);
         ``"savgol"``: Savitzky–Golay derivative over *window* seconds of polynomial *order*;
         ``"deriv"``: plain :func:`deriv`.

@@ -69,7 +69,7 @@ class PreprocessOptions:
     time_shifts: Mapping[str, float] = field(default_factory=dict)  # known skews [s] to remove
     estimate_skew: tuple[str, ...] = ()  # attitude channels (phi, theta, psi) aligned to the gyros
     max_skew: float = 0.3  # [s]
-    derivative: DerivMethod = "fourier"  # for angular accelerations, alpha_dot, beta_dot
+    derivative: DerivMethod = "spectral"  # for angular accelerations, alpha_dot, beta_dot
     cutoff: float | None = None  # [Hz] smoothing cut-off of the derivatives (None: Wiener)
     air_data: Literal["auto", "pressures", "channels"] = "auto"
     temperature_recovery: float = 1.0
@@ -142,7 +142,7 @@ def sensor_offset(aircraft: Aircraft, name: str, cg: np.ndarray, notes: list[str
     return np.zeros_like(cg)
 
 
-def angular_accelerations(th: TimeHistory, method: DerivMethod = "fourier", cutoff: float | None = None) -> np.ndarray:
+def angular_accelerations(th: TimeHistory, method: DerivMethod = "spectral", cutoff: float | None = None) -> np.ndarray:
     """(n, 3) body angular accelerations: recorded ``pdot, qdot, rdot`` or smoothed derivatives."""
     if all(c in th for c in ("pdot", "qdot", "rdot")):
         return np.column_stack([th["pdot"], th["qdot"], th["rdot"]])
@@ -241,7 +241,7 @@ def flow_angle_channels(
     return out
 
 
-def stability_channels(th: TimeHistory, aircraft: Aircraft, derivative: DerivMethod = "fourier",
+def stability_channels(th: TimeHistory, aircraft: Aircraft, derivative: DerivMethod = "spectral",
                        cutoff: float | None = None, stage: str = STAGE) -> dict[str, Channel]:
     """α̇, β̇, p_s, r_s and the nondimensional rates from p, q, r, V, α, β."""
     th.require(["p", "q", "r", "V", "alpha", "beta"], needed_by="stability-axis quantities")

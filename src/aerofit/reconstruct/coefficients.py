@@ -93,7 +93,7 @@ class ReconstructOptions:
     """
 
     accel_at: Literal["auto", "imu", "cg"] = "auto"
-    derivative: DerivMethod = "fourier"
+    derivative: DerivMethod = "spectral"
     cutoff: float | None = None
     engine_gyro: bool = True
     remove_thrust: bool = True
