@@ -13,7 +13,9 @@ on the cruise / gear-up groups, frozen, increments on the other groups.  It scor
    beside it as a second reference (differs where the structure is simpler than the truth),
    and two mixed fits locate an error: measured regressors with the true coefficient (errors in
    the variables: preprocess / calibration) and true regressors with the reconstructed
-   coefficient (errors in the reconstruction);
+   coefficient (errors in the reconstruction).  Scored twice: with the fit's σ, and with
+   σ total, which also carries the sensor calibration's covariance
+   (:mod:`aerofit.estimate.ee_calibration`; ``--no-calibration-sigma`` skips it);
 2. the rolling-moment flap increments in the paper's percentages (``s3b.FLAP_EFFECTS``):
    within ±3 percentage points;
 3. the Theil proportions of the cruise rolling-moment group (paper: F 86.8%, Ub 0%, Uv 1.7%,
@@ -38,6 +40,7 @@ import numpy as np
 
 from aerofit.aero.model import AeroModel, compute_variables
 from aerofit.estimate import EquationError
+from aerofit.estimate.ee_calibration import propagate_from_database
 from aerofit.estimate.equation_error import ManeuverData, _needed_variables, coefficient_channel
 from aerofit.estimate.increments import IncrementWorkflowResult, fit_groups, group_data
 
@@ -146,13 +149,15 @@ def score(wf: IncrementWorkflowResult, wf_truth: IncrementWorkflowResult, truth:
                 if not fit.estimated[fit.names.index(pname)]:
                     continue
                 v, s, tv = fit.value(pname), fit.stderr(pname), tfit.value(pname)
+                st = float(fit.std_total[fit.names.index(pname)])
                 try:
                     ld = local_derivative(truth, coef, truth_items[base][coef], term, k, reg)
                 except Exception:  # the reference is informative only
                     ld = float("nan")
                 extra = {k: (f.value(pname) if f is not None else float("nan")) for k, f in dfits.items()}
-                rows.append({"coefficient": coef, "parameter": pname, "value": v, "std": s, "truth": tv, **extra,
-                             "truth_local": ld, "z": (v - tv) / s if s > 0 else float("inf"),
+                rows.append({"coefficient": coef, "parameter": pname, "value": v, "std": s, "std_total": st,
+                             "truth": tv, **extra, "truth_local": ld, "z": (v - tv) / s if s > 0 else float("inf"),
+                             "z_total": (v - tv) / st if st > 0 else float("inf"),
                              "rel": abs(v - tv) / abs(tv) if tv else float("inf")})
     return rows
 
@@ -192,7 +197,7 @@ def swap_table(con: Any, rows: list[dict[str, Any]], base_data: dict[str, Any], 
     from rich.markup import escape
     from rich.table import Table
 
-    failing = [r for r in rows if not r.get("pass")]
+    failing = [r for r in rows if not r.get("pass_total")]
     out: list[dict[str, Any]] = []
     tab = Table(title="Error source of the failing parameters: fit with one measured variable replaced by the truth")
     for c in ("parameter", "truth (structure)", "x meas, y truth", "best swap", "after swap", "lag [samples]",
@@ -236,6 +241,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--solver", default="qr", choices=("qr", "svd", "gram", "tsqr"))
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--no-calibration-sigma", action="store_true",
+                    help="do not propagate the calibration's covariance into the σ (faster)")
     ap.add_argument("--blocks", nargs="*", default=(), help="fly only these blocks (quick looks; default all 7)")
     ap.add_argument("--holdout", nargs="*", default=None, metavar="TYPE",
                     help="maneuver types kept out of the fits for validation (default: the pipeline's; "
@@ -258,6 +265,7 @@ def main() -> None:
     print(f"held out of the fits: {', '.join(holdout) or 'nothing'}")
     report: dict[str, Any] = {"stages": {s.stage: s.seconds for s in pres.stages}, "holdout": list(holdout)}
     t1 = time.perf_counter()
+    t_cal = 0.0
     with Database.open(args.out / "db") as db:
         ac = db.aircraft()
         b, cbar = ac.geometry.b, ac.geometry.cbar
@@ -266,15 +274,20 @@ def main() -> None:
         current, current_t = model, model
         for axis, coefs, suffix, base in (("longitudinal", LON, "-lon", spec.base_groups["longitudinal"]),
                                           ("lateral", LAT, "-lat", spec.base_groups["lateral"])):
-            data, tdata = {}, {}
+            data, tdata, fitted = {}, {}, {}
             for g in groups_of(db, suffix, base):
                 ids = estimation_ids(db, g, holdout)
                 if not ids:
                     continue
                 ms = [db.maneuver(i, "reconstruct") for i in ids]  # not the newest: a re-run calibration adds revisions
                 data[g] = group_data(db, current, g, coefs, aircraft=ac, maneuvers=ms)
+                fitted[g] = ms
                 tdata[g] = {c: truth_data(truth_dir, ms, current, c, b, cbar) for c in coefs}
             wf = fit_groups(current, data, base_group=base, coefficients=list(coefs), estimator=est)
+            if not args.no_calibration_sigma:  # the σ also carry the calibration's covariance
+                tc = time.perf_counter()
+                wf = propagate_from_database(db, wf, fitted, ac, estimator=est)
+                t_cal += time.perf_counter() - tc
             wft = fit_groups(current_t, tdata, base_group=base, coefficients=list(coefs), estimator=est)
             # where the error comes from: measured regressors with the true coefficient, and back
             diag: dict[str, IncrementWorkflowResult | None] = {}
@@ -302,20 +315,23 @@ def main() -> None:
         all_rows += rows
         all_flaps += flap_rows(wf, truth_workflows[axis])
     tab = Table(title="Well-excited parameters vs truth (base groups): pass = within 2σ and 5%")
-    for c in ("parameter", "estimate", "σ", "truth (structure)", "truth (local ∂)", "z", "rel. err", "pass",
-              "x meas, y truth", "x truth, y meas"):
+    for c in ("parameter", "estimate", "σ", "σ total", "truth (structure)", "truth (local ∂)", "z", "z total",
+              "rel. err", "pass σ", "pass σ total", "x meas, y truth", "x truth, y meas"):
         tab.add_column(c, justify="left" if c == "parameter" else "right")
-    n_pass = 0
+    n_pass = n_pass_total = 0
     for r in all_rows:
         ok = abs(r["z"]) <= 2 and r["rel"] <= 0.05
-        r["pass"] = ok
+        ok_total = abs(r["z_total"]) <= 2 and r["rel"] <= 0.05
+        r["pass"], r["pass_total"] = ok, ok_total
         n_pass += ok
-        tab.add_row(escape(r["parameter"]), f"{r['value']:.5g}", f"{r['std']:.2g}", f"{r['truth']:.5g}",
-                    f"{r['truth_local']:.5g}" if math.isfinite(r["truth_local"]) else "",
-                    f"{r['z']:+.2f}", f"{100 * r['rel']:.1f}%", "yes" if ok else "NO",
-                    f"{r['x_meas_y_truth']:.5g}", f"{r['x_truth_y_meas']:.5g}")
+        n_pass_total += ok_total
+        tab.add_row(escape(r["parameter"]), f"{r['value']:.5g}", f"{r['std']:.2g}", f"{r['std_total']:.2g}",
+                    f"{r['truth']:.5g}", f"{r['truth_local']:.5g}" if math.isfinite(r["truth_local"]) else "",
+                    f"{r['z']:+.2f}", f"{r['z_total']:+.2f}", f"{100 * r['rel']:.1f}%", "yes" if ok else "NO",
+                    "yes" if ok_total else "NO", f"{r['x_meas_y_truth']:.5g}", f"{r['x_truth_y_meas']:.5g}")
     con.print(tab)
-    con.print(f"well-excited within 2σ and 5%: {n_pass}/{len(all_rows)}")
+    con.print(f"well-excited within 2σ and 5%: {n_pass}/{len(all_rows)} with the fit's σ, "
+              f"{n_pass_total}/{len(all_rows)} with σ total (calibration's covariance included)")
     ftab = Table(title="Rolling-moment flap increments (% of cruise value): pass = within ±3 points of the paper")
     for c in ("group", "effect", "flap", "estimate", "paper", "truth (structure)", "diff", "σ [points]", "pass"):
         ftab.add_column(c, justify="left" if c in ("group", "effect") else "right")
@@ -334,7 +350,7 @@ def main() -> None:
               f"Uv {100 * cl.Uv:.1f}%  Uc {100 * cl.Uc:.1f}%   (paper: F 86.8%, Ub 0%, Uv 1.7%, Uc 98.3%)")
     swaps = swap_table(con, all_rows, base_data, est)
     con.print(f"time: campaign → reconstruct {t_prep:.0f} s, equation error (flight + truth-structure fits) "
-              f"{t_fit:.1f} s")
+              f"{t_fit - t_cal:.1f} s, calibration covariance propagated {t_cal:.1f} s")
     report.update({"parameters": all_rows, "flap_increments": all_flaps,
                    "cruise_Cl": cl.to_dict(), "seconds": {"prepare": t_prep, "fit": t_fit}, "swaps": swaps,
                    "fit_tables": {ax: {g: {c: r.fit.to_dict() for c, r in fits.items()}

@@ -86,6 +86,7 @@ class CampaignSpec:
         [estimation]
         base_groups = { longitudinal = "CCGU-lon", lateral = "CCGU-lat" }
         holdout_types = ["elevator_doublet", "bank_to_bank_aileron"]
+        uncertainty = ["calibration"]     # the σ also carry the calibration's covariance (std_total)
         [output_error]
         estimate = ["Cn_beta", "Cn_rs", "Cn_dr"]
         outputs = ["beta", "p", "r", "phi", "ay"]
@@ -120,6 +121,9 @@ class CampaignSpec:
     # model, simulated: estimate/oe_turbulence.py, oe_turbulence_draws histories per maneuver)
     oe_uncertainty: tuple[str, ...] = ()
     oe_turbulence_draws: int = 16
+    # what the equation-error standard errors also carry (std_total): "calibration" (the sensor
+    # calibration's covariance, estimate/ee_calibration.py)
+    ee_uncertainty: tuple[str, ...] = ()
     blend_band: Mapping[str, float] = field(default_factory=lambda: {"alpha": float(np.deg2rad(2.0)), "mach": 0.03})
     thrust: str = "recorded"
     calibration_key: str = "block"
@@ -163,7 +167,11 @@ class CampaignSpec:
                 raise SchemaError(f"{where}: [data] files pattern {pattern!r} matches no file under {base}")
             files.extend(hits)
         est = dict(doc.get("estimation", {}))
-        check(est, {"base_groups", "holdout_types"}, "estimation")
+        check(est, {"base_groups", "holdout_types", "uncertainty"}, "estimation")
+        ee_unc = est.get("uncertainty", [])
+        if not isinstance(ee_unc, list) or any(u != "calibration" for u in ee_unc):
+            raise SchemaError(f"{where}: [estimation] uncertainty must be a list of sources from "
+                              f"['calibration'], got {ee_unc!r}")
         oe = dict(doc.get("output_error", {}))
         check(oe, {"estimate", "outputs", "maneuver_types", "uncertainty", "turbulence_draws"}, "output_error")
         if oe.get("uncertainty"):
@@ -195,6 +203,7 @@ class CampaignSpec:
             oe_types=tuple(oe.get("maneuver_types", default.oe_types)),
             oe_uncertainty=tuple(oe.get("uncertainty", default.oe_uncertainty)),
             oe_turbulence_draws=draws,
+            ee_uncertainty=tuple(ee_unc),
             blend_band={str(k): float(v) for k, v in dict(bl.get("band", default.blend_band)).items()},
             thrust=str(doc.get("thrust", "recorded")),
             calibration=_calibration_options(doc.get("calibration", {}), where),
@@ -205,7 +214,8 @@ class CampaignSpec:
                 "holdout_types": list(self.holdout_types),
                 "oe_estimate": list(self.oe_estimate), "oe_outputs": list(self.oe_outputs),
                 "oe_types": list(self.oe_types), "oe_uncertainty": list(self.oe_uncertainty),
-                "oe_turbulence_draws": self.oe_turbulence_draws, "blend_band": dict(self.blend_band),
+                "oe_turbulence_draws": self.oe_turbulence_draws, "ee_uncertainty": list(self.ee_uncertainty),
+                "blend_band": dict(self.blend_band),
                 "thrust": self.thrust}
 
 
@@ -248,7 +258,7 @@ def demo_spec(seed: int = 0, blocks: Sequence[str] = ()) -> CampaignSpec:
                         baseline=s3b.data_path("s3b_baseline_model.toml"), generate_seed=seed,
                         generate_blocks=tuple(blocks), calibration=dict(DEMO_CALIBRATION),
                         # flown in light turbulence: its effect belongs in the corrections' error bars
-                        oe_uncertainty=("calibration", "turbulence"))
+                        oe_uncertainty=("calibration", "turbulence"), ee_uncertainty=("calibration",))
 
 
 @dataclass(frozen=True)
@@ -721,20 +731,26 @@ class Pipeline:
         axes = {"longitudinal": LONGITUDINAL_COEFFICIENTS, "lateral": LATERAL_COEFFICIENTS}
         groups = {ax: self._groups_of_axis("longitudinal" if ax == "longitudinal" else "lateral") for ax in axes}
         all_ids = sorted({i for gs in groups.values() for g in gs for i in self._estimation_ids(g)})
-        fp = _fingerprint("equation_error", self._data_state(all_ids, RECONSTRUCTED), model.to_dict(), groups)
+        fp = _fingerprint("equation_error", self._data_state(all_ids, RECONSTRUCTED), model.to_dict(), groups,
+                          list(self.spec.ee_uncertainty))
 
         def body(run_id: str) -> dict[str, Any]:
             current = model
             out: dict[str, Any] = {"groups": {}, "increments": [], "fits": {}}
             for ax, coefs in axes.items():
-                data = {}
+                data, fitted = {}, {}
                 for g in groups[ax]:
                     ms = [self._load(i, RECONSTRUCTED) for i in self._estimation_ids(g)]
                     if ms:
                         data[g] = group_data(self.db, current, g, coefs, aircraft=self.aircraft, maneuvers=ms)
+                        fitted[g] = ms
                 # samples left non-finite by long dropout gaps are dropped (and counted), not fitted
-                wf = fit_groups(current, data, base_group=groups[ax][0], coefficients=list(coefs),
-                                estimator=EquationError(drop_nonfinite=True))
+                est = EquationError(drop_nonfinite=True)
+                wf = fit_groups(current, data, base_group=groups[ax][0], coefficients=list(coefs), estimator=est)
+                if "calibration" in self.spec.ee_uncertainty:
+                    from .estimate.ee_calibration import propagate_from_database
+
+                    wf = propagate_from_database(self.db, wf, fitted, self.aircraft, estimator=est)
                 current = wf.model
                 for g, fits in {wf.base_group: wf.base_fits, **wf.group_fits}.items():
                     for c, r in fits.items():

@@ -52,6 +52,11 @@ def test_spec_from_toml_resolves_paths_and_defaults(tmp_path: Path) -> None:
     unc = CampaignSpec.from_toml(_write(tmp_path, GOOD.replace('estimate = ["Cn_beta"]', 'estimate = ["Cn_beta"]\n'
                                                               'uncertainty = ["turbulence"]\nturbulence_draws = 8')))
     assert unc.oe_uncertainty == ("turbulence",) and unc.oe_turbulence_draws == 8
+    assert spec.ee_uncertainty == ()  # plain equation-error σ unless asked
+    ee = CampaignSpec.from_toml(_write(tmp_path, GOOD.replace('holdout_types = ["elevator_doublet"]',
+                                                             'holdout_types = ["elevator_doublet"]\n'
+                                                             'uncertainty = ["calibration"]')))
+    assert ee.ee_uncertainty == ("calibration",) and ee.settings()["ee_uncertainty"] == ["calibration"]
     assert spec.blend_band == {"alpha": 0.05}
     assert dict(spec.groups) == {"G-lon": {"configuration": ["CCGU"]}}
 
@@ -66,6 +71,8 @@ def test_spec_from_toml_resolves_paths_and_defaults(tmp_path: Path) -> None:
     (GOOD.replace('estimate = ["Cn_beta"]', 'estimate = ["Cn_beta"]\nuncertainty = ["turbulenc"]'),
      "uncertainty 'turbulenc' (did you mean 'turbulence'"),
     (GOOD.replace('estimate = ["Cn_beta"]', 'estimate = ["Cn_beta"]\nturbulence_draws = 1'), "turbulence_draws"),
+    (GOOD.replace('holdout_types = ["elevator_doublet"]', 'holdout_types = ["elevator_doublet"]\nuncertainty = ["turbulence"]'),
+     "[estimation] uncertainty must be a list of sources from ['calibration']"),
 ])
 def test_bad_campaign_files_name_the_problem(tmp_path: Path, bad: str, needle: str) -> None:
     with pytest.raises(SchemaError) as exc:
@@ -79,6 +86,7 @@ def test_demo_spec_uses_bundled_files() -> None:
     assert spec.generate_seed == 3 and spec.model.is_file() and spec.baseline.is_file()
     assert spec.blend_band["alpha"] == pytest.approx(np.deg2rad(2.0))
     assert spec.oe_uncertainty == ("calibration", "turbulence")  # the campaign is flown in light turbulence
+    assert spec.ee_uncertainty == ("calibration",)
 
 
 def test_recompute_selection() -> None:

@@ -350,13 +350,38 @@ class EquationErrorResult:
     converged: bool
     predictions: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(repr=False)
     settings: dict[str, Any] = field(default_factory=dict)
+    # the sensor calibration's uncertainty, when propagated (estimate/ee_calibration.py):
+    # {"names": calibration parameters, "sensitivity": G (P × n) = ∂values/∂c, "cov": C (n × n)}
+    calibration: dict[str, Any] = field(default_factory=dict, repr=False)
+
+    @property
+    def std_calibration(self) -> np.ndarray:
+        """Standard error of each parameter due to the calibration's uncertainty, √diag(G C Gᵀ);
+        NaN where it was not propagated (:func:`aerofit.estimate.ee_calibration.propagate_calibration`)."""
+        if not self.calibration:
+            return _ro(np.full(len(self.names), np.nan))
+        G = np.asarray(self.calibration["sensitivity"], float)
+        C = np.asarray(self.calibration["cov"], float)
+        return _ro(np.sqrt(np.clip(np.einsum("ij,jk,ik->i", G, C, G), 0, None)))
+
+    @property
+    def std_total(self) -> np.ndarray:
+        """√(std² + std_calibration²): the standard error with the calibration's uncertainty
+        included where it was propagated (equal to ``std`` elsewhere)."""
+        return _ro(np.sqrt(self.std ** 2 + np.nan_to_num(self.std_calibration) ** 2))
 
     # ---- access -------------------------------------------------------------------------
     @property
     def parameters(self) -> dict[str, dict[str, Any]]:
-        """``{name: {"value", "std", "fixed"}}``."""
-        return {n: {"value": float(v), "std": float(s), "fixed": bool(f)}
-                for n, v, s, f in zip(self.names, self.values, self.std, self.fixed, strict=True)}
+        """``{name: {"value", "std", "fixed"}}`` (plus ``std_calibration``, ``std_total`` when the
+        calibration's uncertainty was propagated)."""
+        out = {n: {"value": float(v), "std": float(s), "fixed": bool(f)}
+               for n, v, s, f in zip(self.names, self.values, self.std, self.fixed, strict=True)}
+        if self.calibration:  # additive to DESIGN.md §7: present only when propagated
+            for n, sc, st in zip(self.names, self.std_calibration, self.std_total, strict=True):
+                out[n]["std_calibration"] = float(sc)
+                out[n]["std_total"] = float(st)
+        return out
 
     def value(self, name: str) -> float:
         return float(self.values[self._index(name)])

@@ -77,14 +77,23 @@ def _fits_section(summary: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str,
             f = r.get("fit", {})
             rows.append([g, c, r.get("n_samples"), _num(f.get("F"), 4), _num(f.get("U"), 3), _num(f.get("Ub"), 3),
                          _num(f.get("Uv"), 3), _num(f.get("Uc"), 3), _num(f.get("R2"), 4)])
-            prow = [[n, _num(p.get("value"), 5), _num(p.get("std"), 2), "fixed" if p.get("fixed") else ""]
-                    for n, p in r.get("parameters", {}).items()]
-            par_tables.append({"title": f"{c} on {g}", "columns": ["parameter", "value", "σ", ""], "rows": prow})
+            params = r.get("parameters", {})
+            if any("std_total" in p for p in params.values()):  # the calibration's covariance propagated
+                prow = [[n, _num(p.get("value"), 5), _num(p.get("std"), 2), _num(p.get("std_total"), 2),
+                         "fixed" if p.get("fixed") else ""] for n, p in params.items()]
+                cols = ["parameter", "value", "σ", "σ total", ""]
+            else:
+                prow = [[n, _num(p.get("value"), 5), _num(p.get("std"), 2), "fixed" if p.get("fixed") else ""]
+                        for n, p in params.items()]
+                cols = ["parameter", "value", "σ", ""]
+            par_tables.append({"title": f"{c} on {g}", "columns": cols, "rows": prow})
     fits = {"text": "Equation error (SVD principal-component regression) per analysis group. Theil statistics: "
                     "F = 100 (1 − U) %; Ub, Uv, Uc the bias, variance and covariance proportions (sum 1).",
             "tables": [{"title": "Fit statistics", "columns": ["group", "coefficient", "samples", "F %", "U", "Ub",
                                                                "Uv", "Uc", "R²"], "rows": rows}]}
-    return fits, {"text": "Estimates with standard errors corrected for colored residuals.", "tables": par_tables}
+    return fits, {"text": "Estimates with standard errors corrected for colored residuals; σ total also carries "
+                          "the sensor calibration's covariance where it was propagated (the calibration's error "
+                          "moves every estimate of a block the same way).", "tables": par_tables}
 
 
 def _flap_section(summary: Mapping[str, Any]) -> dict[str, Any]:
