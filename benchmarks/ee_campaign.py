@@ -241,6 +241,9 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--solver", default="qr", choices=("qr", "svd", "gram", "tsqr"))
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--band-hz", type=float, default=None,
+                    help="fit in the band below this frequency (default: the demo pipeline's, "
+                         "demo_spec().ee_band_hz); 0 fits unfiltered")
     ap.add_argument("--no-calibration-sigma", action="store_true",
                     help="do not propagate the calibration's covariance into the σ (faster)")
     ap.add_argument("--blocks", nargs="*", default=(), help="fly only these blocks (quick looks; default all 7)")
@@ -260,7 +263,9 @@ def main() -> None:
     model = AeroModel.from_toml(spec.model)
     truth = truth_model()
     # unrepaired dropouts in a few reconstructed records: those samples are left out (and counted)
-    est = EquationError(solver=args.solver, drop_nonfinite=True)
+    band = spec.ee_band_hz if args.band_hz is None else (args.band_hz or None)
+    est = EquationError(solver=args.solver, drop_nonfinite=True, band_hz=band)
+    print("equation error fitted " + (f"in the band below {band:g} Hz" if band else "unfiltered"))
     holdout = tuple(spec.holdout_types if args.holdout is None else args.holdout)
     print(f"held out of the fits: {', '.join(holdout) or 'nothing'}")
     report: dict[str, Any] = {"stages": {s.stage: s.seconds for s in pres.stages}, "holdout": list(holdout)}

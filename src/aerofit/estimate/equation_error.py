@@ -100,6 +100,7 @@ __all__ = [
     "ManeuverData",
     "as_maneuver_data",
     "coefficient_channel",
+    "band_limit",
     "design_block",
     "drop_nonfinite_rows",
     "maneuver_data",
@@ -541,6 +542,48 @@ def design_block(model: AeroModel, coefficient: str, d: ManeuverData,
     return np.ascontiguousarray(X), y
 
 
+def band_limit(X: np.ndarray, y: np.ndarray, t: np.ndarray | None, band_hz: float, order: int = 6
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """*X* and *y* low-passed by one and the same linear filter (the band-limited equation error).
+
+    A reconstructed coefficient is smoothed (the Wiener-weighted Fourier smoother of the
+    specific force and of the rates before differentiation) and its regressors are not: a
+    control stepped by the pilot keeps its sharp edges while the coefficient's response to it
+    loses the part above the smoother's cut-off, which biases the control derivative low
+    (CL_δe −15 % on the reference campaign flown without turbulence).  ``y = X θ`` holds sample
+    by sample, so it holds after any linear operator applied to both sides; with the operator's
+    pass band below the smoothers' roll-off the smoothing no longer matters, and the regressors'
+    own noise above the band goes too.  This is the time-domain form of fitting in a frequency
+    band (Morelli's Fourier-transform regression, Klein & Morelli 2006 §5.5).
+
+    The filter: the straight line through the end samples is removed, the rest expanded in a
+    sine series (odd periodic extension, no end discontinuity) and weighted by
+    ``1 / (1 + (f / band_hz)^order)``, then the line added back: linear in the data, zero phase,
+    the same for every column.  Records with time gaps (dropped samples) are filtered per
+    contiguous segment; segments under 16 samples are left as they are.
+    """
+    n = y.size
+    if n < 16:
+        return X, y
+    M = np.column_stack([X, y])
+    tt = np.arange(n, dtype=float) if t is None else np.asarray(t, dtype=float)
+    dt = float(np.median(np.diff(tt)))
+    cuts = np.flatnonzero(np.diff(tt) > 1.5 * dt) + 1
+    for seg in np.split(np.arange(n), cuts):
+        m = seg.size
+        if m < 16:
+            continue
+        A = M[seg]
+        line = A[:1] + (A[-1:] - A[:1]) * (np.arange(m) / (m - 1))[:, None]
+        b = scipy.fft.dst((A - line)[1:-1], type=1, axis=0)
+        f = np.arange(1, m - 1) / (2.0 * (m - 1) * dt)  # sin(kπ i/(m-1)) has period 2T/k
+        w = 1.0 / (1.0 + (f / band_hz) ** order)
+        A = line.copy()
+        A[1:-1] += scipy.fft.idst(b * w[:, None], type=1, axis=0)
+        M[seg] = A
+    return np.ascontiguousarray(M[:, :-1]), np.ascontiguousarray(M[:, -1])
+
+
 @dataclass
 class ResidualPass:
     """What the second pass over the samples gives, for a parameter vector p.
@@ -640,8 +683,10 @@ class GroupDesign(Design):
     search re-fits subsets from the cached triangular factor without touching the samples).
     """
 
-    def __init__(self, model: AeroModel, coefficient: str, data: Iterable[DataLike]) -> None:
+    def __init__(self, model: AeroModel, coefficient: str, data: Iterable[DataLike],
+                 band_hz: float | None = None) -> None:
         self.coefficient = coefficient
+        self.band_hz = band_hz
         self.names = tuple(model.parameters_of(coefficient))
         self.items = as_maneuver_data(data)
         self.X: list[np.ndarray] = []
@@ -652,6 +697,8 @@ class GroupDesign(Design):
         ysum = 0.0
         for d in self.items:
             X, y = design_block(model, coefficient, d, self.names)
+            if band_hz is not None:
+                X, y = band_limit(X, y, d.t, band_hz)
             self.X.append(X)
             self.y.append(y)
             colsum += X.sum(axis=0)
@@ -931,6 +978,12 @@ class EquationError:
         dropouts), reporting the count per maneuver in ``diagnostics.messages`` and
         ``settings["dropped_rows"]``; default False: such a sample is an error naming the
         maneuver and row.
+    band_hz : float, optional
+        Fit in the band below this frequency [Hz]: the coefficient and every regressor column
+        of each maneuver low-passed by the same filter (:func:`band_limit`), which removes the
+        bias the reconstruction's smoothing puts on control and rate derivatives.  The fit
+        statistics, residuals and predictions are then those of the band-limited data.  Not
+        with solver ``"tsqr"``.
 
     Examples
     --------
@@ -957,6 +1010,7 @@ class EquationError:
         engine: Any = None,
         chunk_rows: int = 100_000,
         drop_nonfinite: bool = False,
+        band_hz: float | None = None,
     ) -> None:
         if solver not in _SOLVERS:
             raise EstimationError(f"solver must be one of {', '.join(map(repr, _SOLVERS))}, got {solver!r}")
@@ -964,6 +1018,11 @@ class EquationError:
             raise EstimationError(f"engine is used by solver 'tsqr' only, got solver {solver!r}")
         if not isinstance(chunk_rows, int) or chunk_rows < 1:
             raise EstimationError(f"chunk_rows must be a positive integer, got {chunk_rows!r}")
+        if band_hz is not None and not (isinstance(band_hz, (int, float)) and math.isfinite(band_hz) and band_hz > 0):
+            raise EstimationError(f"band_hz must be a positive frequency in Hz, got {band_hz!r}")
+        if band_hz is not None and solver == "tsqr":
+            raise EstimationError("band_hz (band-limited equation error) is not available with solver 'tsqr'; "
+                                  "use 'qr', 'svd' or 'gram'")
         if svd_rtol is not None and not (0 <= svd_rtol < 1):
             raise EstimationError(f"svd_rtol must be in [0, 1), got {svd_rtol!r}")
         if max_lag is not None and max_lag != "auto" and (not isinstance(max_lag, int) or max_lag < 0):
@@ -980,12 +1039,15 @@ class EquationError:
         self.engine = engine
         self.chunk_rows = chunk_rows
         self.drop_nonfinite = drop_nonfinite
+        self.band_hz = band_hz
 
     def get_params(self) -> dict[str, Any]:
         """Settings as JSON-ready values (the engine as a short description)."""
         d = {k: getattr(self, k) for k in ("svd_rtol", "solver", "colored_residuals", "max_lag",
                                            "prior_weighting", "noise_std", "cond_threshold",
                                            "corr_threshold", "min_knot_samples", "drop_nonfinite")}
+        if self.band_hz is not None:  # additive: present only when used
+            d["band_hz"] = self.band_hz
         if self.solver == "tsqr":
             d["chunk_rows"] = self.chunk_rows
             d["engine"] = _describe_engine(self.engine)
@@ -1028,7 +1090,7 @@ class EquationError:
 
             design = StreamingDesign(model, coefficient, data, engine=self.engine, chunk_rows=self.chunk_rows)
         else:
-            design = GroupDesign(model, coefficient, data)
+            design = GroupDesign(model, coefficient, data, band_hz=self.band_hz)
         if design.names != tuple(model.parameters_of(coefficient)):
             raise EstimationError("GroupDesign was built for a different model structure")
         res = self._fit_design(model, design, group)

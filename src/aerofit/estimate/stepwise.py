@@ -284,7 +284,7 @@ def stepwise(
 
         design: Design = StreamingDesign(model, coefficient, items, engine=est.engine, chunk_rows=est.chunk_rows)
     else:
-        design = GroupDesign(model, coefficient, items)
+        design = GroupDesign(model, coefficient, items, band_hz=est.band_hz)
     sf = _SubsetFitter(model, design, est)
     included = set(start)
     cur = sf.fit(forced + sorted(included))
