@@ -126,3 +126,21 @@ def test_fit_ee_tsqr_solver_matches_default(db, capsys):
         assert d.runs()[1].settings["solver"] == "tsqr" and d.models() == {}
     rc = main(["--db", dbp, "fit-ee", model, "--group", "CCGU-lat", "--solver", "svd", "--workers", "2"])
     assert rc == 1 and "tsqr" in capsys.readouterr().err
+
+
+def test_fit_ee_band_and_uncertainty_options(db, capsys):
+    dbp, model = str(db / "db"), str(db / "model.toml")
+    out = db / "band.json"
+    # the data are unsmoothed (Cl from the model plus white noise): the band-limited fit recovers the same
+    # parameters (the filter is applied to both sides); no calibration record exists, so nothing is propagated
+    assert main(["--db", dbp, "-q", "fit-ee", model, "--group", "CCGU-lat", "--band-hz", "1.0", "--uncertainty",
+                 "calibration", "--no-save", "--json", str(out)]) == 0
+    par = json.loads(out.read_text())["results"][0]["parameters"]
+    assert par["Cl_beta"]["value"] == pytest.approx(-0.07, rel=0.02)
+    assert par["Cl_da"]["value"] == pytest.approx(-0.1, rel=0.01)
+    assert "std_total" not in par["Cl_beta"]
+    with Database.open(dbp) as d:
+        s = d.runs()[-1].settings
+        assert s["band_hz"] == 1.0 and s["uncertainty"] == ["calibration"]
+    rc = main(["--db", dbp, "fit-ee", model, "--group", "CCGU-lat", "--band-hz", "1.0", "--solver", "tsqr"])
+    assert rc == 1 and "tsqr" in capsys.readouterr().err

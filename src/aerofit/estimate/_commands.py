@@ -40,6 +40,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--no-colored", action="store_true", help="report white-residual standard errors only")
     p.add_argument("--drop-nonfinite", action="store_true",
                    help="leave out samples with non-finite coefficient or variables (counted per maneuver)")
+    p.add_argument("--band-hz", type=float, default=None, metavar="HZ",
+                   help="fit in the band below HZ: the coefficient and every regressor low-passed by the same "
+                        "filter, so the reconstruction's smoothing does not bias the derivatives (not with tsqr)")
+    p.add_argument("--uncertainty", choices=("calibration",), action="append", default=None,
+                   help="also propagate the sensor calibration's covariance into the σ (std_total): each "
+                        "maneuver re-corrected from its preprocess revision with each calibration parameter "
+                        "moved by 1σ, reconstructed and refitted")
     p.add_argument("--aircraft", metavar="NAME", help="stored aircraft for b and c̄ (default: from the maneuvers)")
     p.add_argument("--revision", default="latest", help="time-history revision (default latest)")
     p.add_argument("--save", metavar="NAME", help="model record name (default: MODEL's name + '@' + group)")
@@ -77,9 +84,19 @@ def cmd_fit_ee(args: argparse.Namespace) -> int:
         data = group_data(db, model, args.group, args.coefficient, aircraft=args.aircraft, maneuvers=maneuvers)
         engine = Engine(scheduler=args.scheduler, workers=args.workers) if distributed else None
         est = EquationError(svd_rtol=args.svd_rtol, solver=solver, colored_residuals=not args.no_colored,
-                            engine=engine, drop_nonfinite=args.drop_nonfinite)
+                            engine=engine, drop_nonfinite=args.drop_nonfinite, band_hz=args.band_hz)
         settings = {**est.get_params(), "stepwise": args.stepwise, "criterion": args.criterion, "f_in": args.f_in,
-                    "revision": args.revision}
+                    "revision": args.revision, "uncertainty": list(args.uncertainty or [])}
+        propagation = None
+        if args.uncertainty:
+            from ..preprocess import Calibration
+            from .ee_calibration import _Corrections
+
+            aircraft = db.aircraft(args.aircraft or (maneuvers[0].meta.aircraft or None))
+            cals = {m.id: Calibration.from_dict(rec.payload) for m in maneuvers
+                    if (rec := db.calibration_for(m.id)) is not None and rec.payload.get("success")}
+            pre = {mid: db.maneuver(mid, "preprocess") for mid in cals}
+            propagation = (pre, cals, aircraft, _Corrections(pre, cals, aircraft, None))
         run_id = db.start_run("fit-ee", settings, {"model": str(args.model), "group": args.group,
                                                    "maneuvers": ids, "freeze": base_spec})
         results = []
@@ -98,6 +115,11 @@ def cmd_fit_ee(args: argparse.Namespace) -> int:
                     res = sw.result
                 else:
                     res = est.fit(model, coef, items, args.group)
+                if propagation is not None:
+                    from .ee_calibration import propagate_calibration
+
+                    pre, cals, aircraft, cache = propagation
+                    res = propagate_calibration(res, maneuvers, pre, cals, aircraft, estimator=est, _cache=cache)
                 model = _merge(model, res.model, coef)
                 results.append(res)
                 db.save_result(run_id, f"equation_error/{args.group}/{coef}", res.to_dict(extended=True))

@@ -443,8 +443,11 @@ class EquationErrorResult:
         tab.add_column("value", justify="right")
         tab.add_column("σ", justify="right")
         tab.add_column("σ white", justify="right")
+        if self.calibration:
+            tab.add_column("σ total", justify="right")
         tab.add_column("|value/σ|", justify="right")
         tab.add_column("")
+        tot = self.std_total
         for i, n in enumerate(self.names):
             if self.fixed[i]:
                 flag = "fixed"
@@ -454,9 +457,11 @@ class EquationErrorResult:
                 flag = ""
             s = self.std[i]
             ratio = abs(self.values[i]) / s if s > 0 else float("inf")
-            tab.add_row(n, f"{self.values[i]:.5g}", f"{s:.2g}" if not self.fixed[i] else "—",
-                        f"{self.std_conventional[i]:.2g}" if not self.fixed[i] else "—",
-                        f"{ratio:.1f}" if not self.fixed[i] and math.isfinite(ratio) else "", flag)
+            cells = [n, f"{self.values[i]:.5g}", f"{s:.2g}" if not self.fixed[i] else "—",
+                     f"{self.std_conventional[i]:.2g}" if not self.fixed[i] else "—"]
+            if self.calibration:
+                cells.append(f"{tot[i]:.2g}" if not self.fixed[i] else "—")
+            tab.add_row(*cells, f"{ratio:.1f}" if not self.fixed[i] and math.isfinite(ratio) else "", flag)
         return tab
 
     def summary(self) -> str:
