@@ -175,7 +175,8 @@ def flap_rows(wf: IncrementWorkflowResult, wf_truth: IncrementWorkflowResult) ->
         ti = truth_inc.get((inc.group, inc.term))
         rows.append({"group": inc.group, "term": inc.term, "effect": inc.effect, "flap_deg": flap,
                      "percent": inc.percent, "paper": paper, "truth_structure": ti.percent if ti else float("nan"),
-                     "diff": inc.percent - paper, "std_points": 100 * inc.std / abs(inc.base_value)})
+                     "diff": inc.percent - paper, "std_points": 100 * inc.std / abs(inc.base_value),
+                     "std_total_points": 100 * inc.std_total / abs(inc.base_value)})
     return rows
 
 
@@ -338,7 +339,8 @@ def main() -> None:
     con.print(f"well-excited within 2σ and 5%: {n_pass}/{len(all_rows)} with the fit's σ, "
               f"{n_pass_total}/{len(all_rows)} with σ total (calibration's covariance included)")
     ftab = Table(title="Rolling-moment flap increments (% of cruise value): pass = within ±3 points of the paper")
-    for c in ("group", "effect", "flap", "estimate", "paper", "truth (structure)", "diff", "σ [points]", "pass"):
+    for c in ("group", "effect", "flap", "estimate", "paper", "truth (structure)", "diff", "σ [points]",
+              "σ total [points]", "pass"):
         ftab.add_column(c, justify="left" if c in ("group", "effect") else "right")
     f_pass = 0
     for r in all_flaps:
@@ -347,7 +349,7 @@ def main() -> None:
         f_pass += ok
         ftab.add_row(r["group"], escape(r["effect"]), f"{r['flap_deg']:g}", f"{r['percent']:+.1f}", f"{r['paper']:+.1f}",
                      f"{r['truth_structure']:+.1f}", f"{r['diff']:+.1f}", f"{r['std_points']:.1f}",
-                     "yes" if ok else "NO")
+                     f"{r['std_total_points']:.1f}", "yes" if ok else "NO")
     con.print(ftab)
     con.print(f"flap increments within ±3 points: {f_pass}/{len(all_flaps)}")
     cl = workflows["lateral"].base_fits["Cl"].fit

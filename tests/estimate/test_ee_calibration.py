@@ -99,6 +99,20 @@ def test_workflow_propagation_and_what_it_refuses(aircraft, case):  # noqa: F811
     r = out.base_fits["Cl"]
     np.testing.assert_allclose(r.calibration["sensitivity"], one.calibration["sensitivity"], rtol=1e-9, atol=1e-12)
     assert r.calibration["names"] == one.calibration["names"]
+    # an increment group (the same flight data filed as flap 25 with its own β slope increment):
+    # the increments keep their values and σ and gain std_total from their group's propagated fit
+    flap = Maneuver(dataclasses.replace(used.meta, maneuver_id="cal25", flap_deg=25.0), used.data)
+    pre25 = Maneuver(dataclasses.replace(pre.meta, maneuver_id="cal25", flap_deg=25.0), pre.data)
+    inc_model = AeroModel([*cl_model().terms, make_term("dCl_beta_F25", "Cl", "beta", when={"flap_deg": 25.0})],
+                          moment_axes="stability")
+    data2 = {"G": {"Cl": maneuver_data([used], inc_model, "Cl", b=geo.b, cbar=geo.cbar)},
+             "T": {"Cl": maneuver_data([flap], inc_model, "Cl", b=geo.b, cbar=geo.cbar)}}
+    wf2 = fit_groups(inc_model, data2, base_group="G", coefficients=["Cl"], estimator=est)
+    out2 = propagate_workflow(wf2, {"G": [used], "T": [flap]}, {"cal": pre, "cal25": pre25},
+                              {"cal": cal, "cal25": cal}, aircraft, estimator=est)
+    (a,), (b,) = wf2.increments, out2.increments
+    assert (a.term, a.value, a.std) == (b.term, b.value, b.std) == ("dCl_beta_F25", a.value, a.std)
+    assert np.isnan(a.std_total) and b.std_total > b.std and "std_total" in b.to_dict()
     # a maneuver no calibration corrected contributes nothing: the result is returned as fitted
     assert propagate_calibration(res, [used], {}, {}, aircraft, estimator=est) is res
     with pytest.raises(EstimationError, match="failed"):

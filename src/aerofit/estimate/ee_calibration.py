@@ -25,8 +25,9 @@ propagates the calibration's covariance to the estimates, to first order, the sa
 
 Scope, stated where it matters: each fit is redone with the model it was fitted with, so an
 increment fit sees the calibration of its own group's blocks, with the frozen base model held
-at its value.  The base model's own calibration uncertainty, which moves every increment
-through the frozen base, is not carried into the increments' σ.
+at its value (:func:`propagate_workflow` gives the increments that ``std_total``).  The base
+model's own calibration uncertainty, which moves every increment through the frozen base, is
+not carried into the increments' σ.
 """
 
 from __future__ import annotations
@@ -41,8 +42,8 @@ import numpy as np
 from ..errors import EstimationError
 from ..preprocess.compatibility import Calibration, apply_calibration
 from ..store.records import Maneuver
-from .equation_error import EquationError, EquationErrorResult, ManeuverData, maneuver_data
-from .increments import IncrementWorkflowResult
+from .equation_error import EquationError, EquationErrorResult, ManeuverData, drop_nonfinite_rows, maneuver_data
+from .increments import Increment, IncrementWorkflowResult, increments_of
 from .oe_calibration import calibration_parameters
 
 __all__ = ["propagate_calibration", "propagate_from_database", "propagate_workflow"]
@@ -203,7 +204,16 @@ def propagate_workflow(
 
     base = one(workflow.base_group, workflow.base_fits)
     per = {g: one(g, f) for g, f in workflow.group_fits.items()}
-    return replace(workflow, base_fits=base, group_fits=per)
+    # the increments again, from the propagated fits: same values and σ, plus std_total
+    geo = aircraft.geometry
+    incs: list[Increment] = []
+    for g, fits in per.items():
+        for c, r in fits.items():
+            items = maneuver_data(groups[g], r.model, c, b=geo.b, cbar=geo.cbar)
+            if estimator is not None and estimator.drop_nonfinite:
+                items = drop_nonfinite_rows(r.model, c, items)[0]
+            incs += increments_of(r, items)
+    return replace(workflow, base_fits=base, group_fits=per, increments=tuple(incs))
 
 
 def propagate_from_database(

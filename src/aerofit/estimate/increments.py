@@ -82,6 +82,8 @@ class Increment:
     std: float
     base_value: float
     ratio: float  # increment / base value (fraction; NaN without a base)
+    # with the calibration's covariance (estimate/ee_calibration.py) where it was propagated
+    std_total: float = float("nan")
 
     @property
     def percent(self) -> float:
@@ -94,9 +96,12 @@ class Increment:
                 f"({self.term} = {self.value:+.4g} ± {self.std:.2g}, base {self.base_term} = {self.base_value:.4g})")
 
     def to_dict(self) -> dict[str, Any]:
-        return {"term": self.term, "coefficient": self.coefficient, "group": self.group,
-                "configuration": self.configuration, "base_term": self.base_term, "effect": self.effect,
-                "value": self.value, "std": self.std, "base_value": self.base_value, "percent": self.percent}
+        d = {"term": self.term, "coefficient": self.coefficient, "group": self.group,
+             "configuration": self.configuration, "base_term": self.base_term, "effect": self.effect,
+             "value": self.value, "std": self.std, "base_value": self.base_value, "percent": self.percent}
+        if math.isfinite(self.std_total):  # additive: present only when propagated
+            d["std_total"] = self.std_total
+        return d
 
 
 def _when_text(t: Term) -> str:
@@ -142,6 +147,10 @@ def increments_of(result: EquationErrorResult, data: Sequence[DataLike] | None =
         vals = model.theta[sl]
         idx = [result.names.index(n) for n in pn]
         var = result.cov[np.ix_(idx, idx)]
+        var_total = None
+        if result.calibration:  # the calibration's covariance G C Gᵀ added
+            G = np.asarray(result.calibration["sensitivity"], float)[idx]
+            var_total = var + G @ np.asarray(result.calibration["cov"], float) @ G.T
         if t.dims and items:
             # std of the sample-averaged spline value: w = mean basis row
             w = np.zeros(len(pn))
@@ -153,8 +162,10 @@ def increments_of(result: EquationErrorResult, data: Sequence[DataLike] | None =
                     cnt += B.shape[0]
             w = w / cnt if cnt else np.full(len(pn), 1.0 / len(pn))
             value, std = float(w @ vals), float(math.sqrt(max(w @ var @ w, 0.0)))
+            std_total = float(math.sqrt(max(w @ var_total @ w, 0.0))) if var_total is not None else float("nan")
         else:
             value, std = float(vals.mean()), float(math.sqrt(max(var.mean(), 0.0)))
+            std_total = float(math.sqrt(max(var_total.mean(), 0.0))) if var_total is not None else float("nan")
         base = _base_for(model, t)
         if base is not None:
             bvals = model.theta[model.term_slice(base.name)]
@@ -164,7 +175,7 @@ def increments_of(result: EquationErrorResult, data: Sequence[DataLike] | None =
             bval, ratio = float("nan"), float("nan")
         out.append(Increment(t.name, result.coefficient, result.group, _when_text(t),
                              base.name if base else None, effect_name(result.coefficient, base or t),
-                             value, std, bval, ratio))
+                             value, std, bval, ratio, std_total))
     return out
 
 

@@ -97,11 +97,14 @@ def _fits_section(summary: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str,
 
 
 def _flap_section(summary: Mapping[str, Any]) -> dict[str, Any]:
+    incs = summary.get("increments", [])
+    total = any("std_total" in i for i in incs)  # the calibration's covariance propagated
     rows = [[i.get("configuration"), i.get("effect"), i.get("term"), _num(i.get("value"), 4), _num(i.get("std"), 2),
-             _num(i.get("percent"), 3)] for i in summary.get("increments", [])]
-    return {"text": "Configuration increments estimated with the cruise base model frozen (paper Eq. 14).",
-            "tables": [{"title": "Increments", "columns": ["configuration", "effect", "term", "value", "σ",
-                                                           "change %"], "rows": rows}]}
+             *([_num(i.get("std_total"), 2)] if total else []), _num(i.get("percent"), 3)] for i in incs]
+    cols = ["configuration", "effect", "term", "value", "σ", *(["σ total"] if total else []), "change %"]
+    return {"text": "Configuration increments estimated with the cruise base model frozen (paper Eq. 14)"
+                    + ("; σ total also carries the calibration of the group's own blocks." if total else "."),
+            "tables": [{"title": "Increments", "columns": cols, "rows": rows}]}
 
 
 def _oe_section(summary: Mapping[str, Any], warnings: list[str]) -> dict[str, Any]:
