@@ -240,11 +240,14 @@ def _calibration_options(d: Mapping[str, Any], where: str) -> dict[str, Any]:
 
 # The reference campaign's instruments have air-data and attitude time skews and attitude biases
 # (DESIGN.md §8), so its calibration estimates them: without the vane skew the lag of β
-# (≈ τ·r in the Dutch roll) biases every r-derivative of the equation-error fit.
+# (≈ τ·r in the Dutch roll) biases every r-derivative of the equation-error fit.  The heading's
+# bias and skew too: left out, the heading error rotates the GPS ground velocity against the
+# body axes, and b_ax (up to 6σ off, the CX bias of the reconstruction) and b_β took it up
+# (stop 16; flown without turbulence the other estimates then come within 1.7σ).
 DEMO_CALIBRATION: dict[str, Any] = {
     "estimate": ["b_ax", "b_ay", "b_az", "b_p", "b_q", "b_r", "k_alpha", "b_alpha", "k_beta", "b_beta", "b_V",
-                 "b_phi", "b_theta", "w_n", "w_e"],
-    "time_skew": ["alpha_vane", "beta_vane", "phi", "theta"],
+                 "b_phi", "b_theta", "b_psi", "w_n", "w_e"],
+    "time_skew": ["alpha_vane", "beta_vane", "phi", "theta", "psi"],
     "input_noise_draws": 30,
     # the campaign is flown in light turbulence: without the wind deviation splines the gust
     # sideslip biases k_beta (-0.04 for a true +0.03 on block B1, docs/STATUS.md)

@@ -36,23 +36,23 @@ import numpy as np
 
 Z_MAX = 3.0
 ABS_TOL = {"b_ax": 0.02, "b_ay": 0.02, "b_az": 0.02, "b_p": 2e-4, "b_q": 2e-4, "b_r": 2e-4, "k_alpha": 0.03,
-           "b_alpha": 0.004, "k_beta": 0.03, "b_beta": 0.003, "b_phi": 0.003, "b_theta": 0.003,
-           "tau_alpha_vane": 0.03, "tau_beta_vane": 0.03, "tau_phi": 0.02, "tau_theta": 0.02}
+           "b_alpha": 0.004, "k_beta": 0.03, "b_beta": 0.003, "b_phi": 0.003, "b_theta": 0.003, "b_psi": 0.003,
+           "tau_alpha_vane": 0.03, "tau_beta_vane": 0.03, "tau_phi": 0.02, "tau_theta": 0.02, "tau_psi": 0.02}
 V_RMS_TOL = 0.5  # [m/s] corrected airspeed against truth
 F_MIN = 95.0
 COEFFICIENTS = ("CX", "CY", "CZ", "CL", "CD", "Cl", "Cm", "Cn")
 ESTIMATE = ("b_ax", "b_ay", "b_az", "b_p", "b_q", "b_r", "k_alpha", "b_alpha", "k_beta", "b_beta", "b_V", "b_phi",
-            "b_theta")
-TIME_SKEW = ("alpha_vane", "beta_vane", "phi", "theta")
+            "b_theta", "b_psi")
+TIME_SKEW = ("alpha_vane", "beta_vane", "phi", "theta", "psi")
 
 
 def injected(errors: dict[str, Any]) -> dict[str, float]:
     b, s, k = errors["bias"], errors["scale"], errors["skew"]
     return {"b_ax": b["ax"], "b_ay": b["ay"], "b_az": b["az"], "b_p": b["p"], "b_q": b["q"], "b_r": b["r"],
             "k_alpha": s["alpha_vane"] - 1.0, "b_alpha": b["alpha_vane"], "k_beta": s["beta_vane"] - 1.0,
-            "b_beta": b["beta_vane"], "b_phi": b["phi"], "b_theta": b["theta"],
+            "b_beta": b["beta_vane"], "b_phi": b["phi"], "b_theta": b["theta"], "b_psi": b["psi"],
             "tau_alpha_vane": k["air_data"], "tau_beta_vane": k["air_data"], "tau_phi": k["attitude"],
-            "tau_theta": k["attitude"]}
+            "tau_theta": k["attitude"], "tau_psi": k["attitude"]}
 
 
 def score(root: Path, blocks: list[str] | None) -> dict[str, Any]:

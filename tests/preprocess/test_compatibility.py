@@ -113,3 +113,35 @@ def test_warm_up_compiles_the_signatures_calibration_uses(block) -> None:  # typ
     kin.warm_up()
     for f in (kin.outputs, kin.spline_delay, kin.support_gram):
         assert len(f.signatures) == 1, (f, f.signatures)
+
+
+def test_heading_skew_removal_across_the_wrap_and_dropouts(block) -> None:  # type: ignore[no-untyped-def]
+    """A heading skew is removed from the unwrapped heading (a record crossing ±180° must not be
+    splined through the jump) and a dropout stays missing (the spline skips it)."""
+    import dataclasses
+
+    from aerofit.preprocess.compatibility import delayed
+    from aerofit.store.records import Channel
+
+    ac, mans, pre, cal = block
+    tau = 0.035
+    moved = dataclasses.replace(cal, names=(*cal.names, "tau_psi"), values=np.append(cal.values, tau),
+                                std=np.append(cal.std, 0.001), std_white=np.append(cal.std_white, 0.001),
+                                correlation=np.eye(len(cal.names) + 1))
+    tt = np.asarray(pre[0].t)
+    rate = 0.4 / (tt[-1] - tt[0])
+    head = np.pi - 0.2 + rate * (tt - tt[0])  # crosses +180° part way
+    psi = np.mod(head + np.pi, 2 * np.pi) - np.pi
+    gap = np.zeros(tt.size, dtype=bool)
+    gap[100:103] = True
+    psi[gap] = np.nan
+    src = pre[0].with_channels({"psi": Channel(psi, "rad", "preprocess", dropouts=gap)})
+    got = np.asarray(apply_calibration(src, moved, ac, maneuver_id="TURN")["psi"])
+    want = head + rate * tau - cal.value("b_psi")  # ψ(t + τ) less the bias, up to the wrap
+    assert np.all(np.isnan(got[gap])) and np.isfinite(got[~gap]).all()
+    d = np.angle(np.exp(1j * (got[~gap] - want[~gap])))
+    assert np.max(np.abs(d[5:-5])) < 1e-6  # (the last samples hold the end value: no extrapolation)
+    y = np.sin(tt)
+    y[50] = np.nan
+    z = delayed(tt, y, 0.1)
+    assert np.isnan(z[50]) and abs(z[200] - np.sin(tt[200] - 0.1)) < 1e-6

@@ -551,10 +551,18 @@ def delayed(t: np.ndarray, y: np.ndarray, tau: float) -> np.ndarray:
 
     A cubic extrapolated past the ends of a noisy record runs away within a few samples
     (0.2 s of skew at 50 Hz is 10 of them), so the part of ``t − tau`` outside ``[t0, t1]``
-    takes the first or last value instead.
+    takes the first or last value instead.  Missing samples (NaN: an unrepaired dropout) are
+    left out of the spline and stay missing in the result.
     """
     ts = t - tau
-    out = np.asarray(CubicSpline(t, y)(np.clip(ts, t[0], t[-1])))
+    ok = np.isfinite(y)
+    if ok.all():
+        return np.asarray(CubicSpline(t, y)(np.clip(ts, t[0], t[-1])))
+    if ok.sum() < 4:
+        return np.array(y, dtype=float)
+    tk = t[ok]
+    out = np.asarray(CubicSpline(tk, y[ok])(np.clip(ts, tk[0], tk[-1])))
+    out[~ok] = np.nan
     return out
 
 
@@ -1447,9 +1455,15 @@ def apply_calibration(
 
     def shifted(name: str) -> np.ndarray:
         tau = P.get(f"tau_{name}", 0.0)
+        x = np.asarray(th[name])
         if not tau:
-            return np.asarray(th[name])
-        return delayed(th.t, np.asarray(th[name]), -tau)
+            return x
+        if name == "psi":  # shift the unwrapped heading, keep the record's own wrapping
+            u = x.copy()
+            ok = np.isfinite(u)
+            u[ok] = np.unwrap(u[ok])
+            return x + (delayed(th.t, u, -tau) - u)
+        return delayed(th.t, x, -tau)
 
     acc, _ = accelerations_at_cg(th, aircraft, cg, accel_at=accel_at)
     for i, c in enumerate(("ax", "ay", "az")):
