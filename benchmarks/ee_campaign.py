@@ -244,7 +244,7 @@ def main() -> None:
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--band-hz", type=float, default=None,
                     help="fit in the band below this frequency (default: the demo pipeline's, "
-                         "demo_spec().ee_band_hz); 0 fits unfiltered")
+                         "demo_spec().ee_band_hz); 0 fits unfiltered (needed with --solver tsqr)")
     ap.add_argument("--no-calibration-sigma", action="store_true",
                     help="do not propagate the calibration's covariance into the σ (faster)")
     ap.add_argument("--blocks", nargs="*", default=(), help="fly only these blocks (quick looks; default all 7)")
