@@ -113,6 +113,12 @@ def test_workflow_propagation_and_what_it_refuses(aircraft, case):  # noqa: F811
     (a,), (b,) = wf2.increments, out2.increments
     assert (a.term, a.value, a.std) == (b.term, b.value, b.std) == ("dCl_beta_F25", a.value, a.std)
     assert np.isnan(a.std_total) and b.std_total > b.std and "std_total" in b.to_dict()
+    # an attitude bias changes θ, which neither the reconstruction nor a model variable reads: skipped
+    att = dataclasses.replace(cal, names=(*cal.names, "b_theta"), values=np.append(cal.values, 0.0),
+                              std=np.append(cal.std, 1e-3), std_white=np.append(cal.std_white, 1e-3),
+                              correlation=np.eye(len(cal.names) + 1))
+    assert propagate_calibration(res, [used], {"cal": pre}, {"cal": att}, aircraft,
+                                 estimator=est).calibration["names"] == one.calibration["names"]
     # a maneuver no calibration corrected contributes nothing: the result is returned as fitted
     assert propagate_calibration(res, [used], {}, {}, aircraft, estimator=est) is res
     with pytest.raises(EstimationError, match="failed"):

@@ -17,8 +17,9 @@ propagates the calibration's covariance to the estimates, to first order, the sa
   redone on them: G[:, j] = (p(c + σ_j e_j) − p(c)) / σ_j;
 * the reference p(c) is the same correction and reconstruction redone unperturbed, so that
   nothing but the perturbation differs;
-* parameters whose perturbation leaves every reconstructed channel unchanged (the block wind,
-  attitude biases and skews: the coefficients and regressors do not use them) are skipped;
+* the block wind and the attitude biases and skews are skipped (the coefficients and the
+  model's variables do not use those channels), and so is any parameter whose perturbation
+  leaves every reconstructed channel unchanged;
 * the result carries G and the parameters' covariance C (block-diagonal over blocks, each
   block's from its record's standard errors and correlation):
   ``std_calibration = √diag(G C Gᵀ)``, ``std_total = √(std² + std_calibration²)``.
@@ -47,6 +48,13 @@ from .increments import Increment, IncrementWorkflowResult, increments_of
 from .oe_calibration import calibration_parameters
 
 __all__ = ["propagate_calibration", "propagate_from_database", "propagate_workflow"]
+
+
+# Calibration parameters that apply_calibration applies only to the attitude and wind channels,
+# which neither the reconstruction nor any model variable (aero.model.VARIABLES) reads: they
+# cannot move an equation-error estimate, so they are skipped without correcting the data again
+# (9 of the demo calibration's 19 per maneuver).
+_ATTITUDE_AND_WIND = frozenset(("w_n", "w_e", "w_d", "b_phi", "b_theta", "b_psi", "tau_phi", "tau_theta", "tau_psi"))
 
 
 class _Corrections:
@@ -155,7 +163,8 @@ def propagate_calibration(
         for n in mine:
             i = cal.names.index(n)
             s = float(cal.std[i])
-            if not (np.isfinite(s) and s > 0) or all(cache.unchanged(ids[k], n) for k in ks):
+            if (n.partition("[")[0] in _ATTITUDE_AND_WIND or not (np.isfinite(s) and s > 0)
+                    or all(cache.unchanged(ids[k], n) for k in ks)):
                 continue
             cols.append((fit(ks, n) - p_ref) / s)
             idx.append(i)
