@@ -57,6 +57,10 @@ def test_spec_from_toml_resolves_paths_and_defaults(tmp_path: Path) -> None:
                                                              'holdout_types = ["elevator_doublet"]\n'
                                                              'uncertainty = ["calibration"]')))
     assert ee.ee_uncertainty == ("calibration",) and ee.settings()["ee_uncertainty"] == ["calibration"]
+    assert spec.ee_band_hz is None and demo_spec(0).ee_band_hz == 1.5
+    band = CampaignSpec.from_toml(_write(tmp_path, GOOD.replace('holdout_types = ["elevator_doublet"]',
+                                                               'holdout_types = ["elevator_doublet"]\nband_hz = 2')))
+    assert band.ee_band_hz == 2.0 and band.settings()["ee_band_hz"] == 2.0
     assert spec.blend_band == {"alpha": 0.05}
     assert dict(spec.groups) == {"G-lon": {"configuration": ["CCGU"]}}
 
@@ -73,6 +77,8 @@ def test_spec_from_toml_resolves_paths_and_defaults(tmp_path: Path) -> None:
     (GOOD.replace('estimate = ["Cn_beta"]', 'estimate = ["Cn_beta"]\nturbulence_draws = 1'), "turbulence_draws"),
     (GOOD.replace('holdout_types = ["elevator_doublet"]', 'holdout_types = ["elevator_doublet"]\nuncertainty = ["turbulence"]'),
      "[estimation] uncertainty must be a list of sources from ['calibration']"),
+    (GOOD.replace('holdout_types = ["elevator_doublet"]', 'holdout_types = ["elevator_doublet"]\nband_hz = 0'),
+     "[estimation] band_hz must be a positive frequency in Hz, got 0"),
 ])
 def test_bad_campaign_files_name_the_problem(tmp_path: Path, bad: str, needle: str) -> None:
     with pytest.raises(SchemaError) as exc:
