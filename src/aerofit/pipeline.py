@@ -325,6 +325,7 @@ class PipelineResult:
                 per = {b: str(s.summary["blocks"][b].get("message", "failed")) for b in failed}
                 per.update({m: f"left out of its block's fit: {why}"
                             for m, why in (s.summary.get("left_out") or {}).items()})
+                per.update({m: str(why) for m, why in (s.summary.get("not_applied") or {}).items()})
             elif s.stage == "output_error":  # the Mach average's exclusions: "id: reason"
                 per = {}
                 for f in failed:
@@ -664,6 +665,7 @@ class Pipeline:
             # calibration is still applied to it) rather than failing the whole block.
             loaded = {m: self._load(m, ("preprocess",)) for m in ids}
             left_out = {m: gaps for m in ids if (gaps := _inertial_gaps(loaded[m].data))}
+            not_applied: dict[str, str] = {}
             members = {b: [(m, self._revision(m, ("preprocess",)).rev) for m in mids if m not in left_out]
                        for b, mids in blocks.items()}
             res = self._map(engine, _calibrate_stored, list(members.items()), list(blocks), "calibrate",
@@ -701,8 +703,17 @@ class Pipeline:
                 for mid in mids:
                     if payload["success"]:
                         m = loaded[mid]  # the preprocess revision the fit read
-                        self.db.add_derived(mid, apply_calibration(m, cal, self.aircraft, maneuver_id=mid),
-                                            "preprocess", run_id, "calibrate")
+                        try:
+                            corrected = apply_calibration(m, cal, self.aircraft, maneuver_id=mid)
+                        except (AerofitError, ValueError, FloatingPointError) as exc:
+                            # one maneuver's data the correction cannot take: that maneuver stays
+                            # uncorrected (reconstruct falls back to its preprocess revision), the
+                            # block's others are corrected, and the summary says so
+                            not_applied[mid] = (f"calibration of block {b} not applied "
+                                                f"({type(exc).__name__}: {exc}); left uncorrected")
+                            log.warning("%s: %s", mid, not_applied[mid])
+                            continue
+                        self.db.add_derived(mid, corrected, "preprocess", run_id, "calibrate")
                 if retry_note:
                     payload["notes"] = [*payload.get("notes", []), retry_note]
                 out[b] = {"success": payload["success"], "message": payload["message"], "maneuvers": mids,
@@ -710,7 +721,8 @@ class Pipeline:
                           "estimates": {k: {"value": v, "std": s} for k, (v, s) in cal.estimates().items()},
                           "wind": list(cal.wind)}
             return {"blocks": out, "failed": [b for b, r in out.items() if not r["success"]],
-                    "left_out": {m: f"unrepaired dropouts in {', '.join(g)}" for m, g in left_out.items()}}
+                    "left_out": {m: f"unrepaired dropouts in {', '.join(g)}" for m, g in left_out.items()},
+                    "not_applied": not_applied}
 
         return self._stage("calibrate", fp, body)
 

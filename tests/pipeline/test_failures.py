@@ -19,7 +19,8 @@ def test_failures_name_the_stage_the_item_and_why() -> None:
         "preprocess": {"n": 4, "failed": {"m1": "m1: ChannelError: no channel 'q'"}, "notes": {}},
         "calibrate": {"blocks": {"B1": {"success": True, "message": "converged"},
                                  "B2": {"success": False, "message": "did not converge in 40 iterations"}},
-                      "failed": ["B2"], "left_out": {"m3": "unrepaired dropouts in ax"}},
+                      "failed": ["B2"], "left_out": {"m3": "unrepaired dropouts in ax"},
+                      "not_applied": {"m5": "calibration of block B1 not applied (DataError: x); left uncorrected"}},
         "reconstruct": {"n": 3, "failed": {}},
         "output_error": {"failed": ["m4: not converged [max_iterations]",
                                     "m2: TaskFailure: worker failure: KilledWorker"]},
@@ -28,7 +29,8 @@ def test_failures_name_the_stage_the_item_and_why() -> None:
     assert res.failures() == {
         "preprocess": {"m1": "m1: ChannelError: no channel 'q'"},
         "calibrate": {"B2": "did not converge in 40 iterations",
-                      "m3": "left out of its block's fit: unrepaired dropouts in ax"},
+                      "m3": "left out of its block's fit: unrepaired dropouts in ax",
+                      "m5": "calibration of block B1 not applied (DataError: x); left uncorrected"},
         "output_error": {"m4": "not converged [max_iterations]", "m2": "TaskFailure: worker failure: KilledWorker"},
         "blend": {"model checks": "slope kink at a band edge 0.03 (limit 0.01)"},
     }

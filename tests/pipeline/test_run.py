@@ -70,3 +70,33 @@ def test_the_whole_pipeline_runs_on_delivered_files_and_resumes(campaign: tuple[
     again = run_pipeline(spec, opt)
     assert [s.reused for s in again.stages] == [True] * (len(STAGES) - 1) + [False]
     assert again.stage("validate").summary == val
+
+
+def test_a_maneuver_the_calibration_cannot_correct_is_left_uncorrected_and_named(
+        campaign: tuple[Path, CampaignSpec], monkeypatch: pytest.MonkeyPatch) -> None:
+    """One maneuver whose correction fails (here: a forced error) does not stop the stage: the
+    block's other maneuvers are corrected, that one is reconstructed from its preprocess revision
+    and named in the failures."""
+    import aerofit.preprocess as pp
+    from aerofit.errors import DataError
+
+    root, spec = campaign
+    real = pp.apply_calibration
+    victim = "B6-04-aileron_doublet"
+
+    def apply(data, cal, aircraft, *, maneuver_id=None, **kw):  # type: ignore[no-untyped-def]
+        if maneuver_id == victim:
+            raise DataError(f"{victim}: forced by the test")
+        return real(data, cal, aircraft, maneuver_id=maneuver_id, **kw)
+
+    monkeypatch.setattr(pp, "apply_calibration", apply)
+    res = run_pipeline(spec, PipelineOptions(db=root / "db-apply", out=root / "out-apply", quiet=True,
+                                             stop_after="reconstruct"))
+    cal = res.stage("calibrate").summary
+    assert cal["failed"] == [] and list(cal["not_applied"]) == [victim]
+    assert "forced by the test" in res.failures()["calibrate"][victim]
+    with Database.open(root / "db-apply") as db:
+        stages = [r.stage for r in db.revisions(victim)]
+        assert "calibrate" not in stages and "reconstruct" in stages  # from the preprocess revision
+        other = [r.stage for r in db.revisions("B6-05-aileron_3211")]
+        assert "calibrate" in other
