@@ -89,13 +89,11 @@ def cmd_fit_ee(args: argparse.Namespace) -> int:
                     "revision": args.revision, "uncertainty": list(args.uncertainty or [])}
         propagation = None
         if args.uncertainty:
-            from ..preprocess import Calibration
-            from .ee_calibration import _Corrections
+            from .ee_calibration import _Corrections, calibrations_from_database
 
             aircraft = db.aircraft(args.aircraft or (maneuvers[0].meta.aircraft or None))
-            cals = {m.id: Calibration.from_dict(rec.payload) for m in maneuvers
-                    if (rec := db.calibration_for(m.id)) is not None and rec.payload.get("success")}
-            pre = {mid: db.maneuver(mid, "preprocess") for mid in cals}
+            pre, cals = calibrations_from_database(db, [m.id for m in maneuvers])
+            # one cache of re-corrected maneuvers for all the coefficients fitted
             propagation = (pre, cals, aircraft, _Corrections(pre, cals, aircraft, None))
         run_id = db.start_run("fit-ee", settings, {"model": str(args.model), "group": args.group,
                                                    "maneuvers": ids, "freeze": base_spec})

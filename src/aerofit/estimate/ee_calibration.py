@@ -39,6 +39,7 @@ from dataclasses import replace
 from typing import Any
 
 import numpy as np
+import scipy.linalg
 
 from ..errors import EstimationError
 from ..preprocess.compatibility import Calibration, apply_calibration
@@ -47,7 +48,7 @@ from .equation_error import EquationError, EquationErrorResult, ManeuverData, dr
 from .increments import Increment, IncrementWorkflowResult, increments_of
 from .oe_calibration import calibration_parameters
 
-__all__ = ["propagate_calibration", "propagate_from_database", "propagate_workflow"]
+__all__ = ["calibrations_from_database", "propagate_calibration", "propagate_from_database", "propagate_workflow"]
 
 
 # Calibration parameters that apply_calibration applies only to the attitude and wind channels,
@@ -177,13 +178,9 @@ def propagate_calibration(
         names += [f"{b}:{cal.names[i]}" for i in idx]
     if not names:
         return result
-    G = np.column_stack(columns)
-    C = np.zeros((len(names), len(names)))
-    o = 0
-    for cb in cov_blocks:
-        C[o:o + cb.shape[0], o:o + cb.shape[0]] = cb
-        o += cb.shape[0]
-    return replace(result, calibration={"names": tuple(names), "sensitivity": G, "cov": C})
+    # blocks are calibrated independently: their covariances sit on the diagonal
+    return replace(result, calibration={"names": tuple(names), "sensitivity": np.column_stack(columns),
+                                        "cov": scipy.linalg.block_diag(*cov_blocks)})
 
 
 def propagate_workflow(
@@ -202,12 +199,13 @@ def propagate_workflow(
     to :func:`~aerofit.estimate.increments.group_data`).  Re-corrected maneuvers are shared
     between the fits of one maneuver's coefficients.  See the module docstring for the scope.
     """
+    est = estimator or EquationError(drop_nonfinite=True)  # the same default as propagate_calibration's
     cache = _Corrections(preprocessed, calibrations, aircraft, reconstruct_options)
 
     def one(g: str, fits: Mapping[str, EquationErrorResult]) -> dict[str, EquationErrorResult]:
         if g not in groups:
             raise EstimationError(f"propagating the calibration: no maneuvers given for group {g!r}")
-        return {c: propagate_calibration(r, groups[g], preprocessed, calibrations, aircraft, estimator=estimator,
+        return {c: propagate_calibration(r, groups[g], preprocessed, calibrations, aircraft, estimator=est,
                                          reconstruct_options=reconstruct_options, _cache=cache)
                 for c, r in fits.items()}
 
@@ -219,7 +217,7 @@ def propagate_workflow(
     for g, fits in per.items():
         for c, r in fits.items():
             items = maneuver_data(groups[g], r.model, c, b=geo.b, cbar=geo.cbar)
-            if estimator is not None and estimator.drop_nonfinite:
+            if est.drop_nonfinite:
                 items = drop_nonfinite_rows(r.model, c, items)[0]
             incs += increments_of(r, items)
     return replace(workflow, base_fits=base, group_fits=per, increments=tuple(incs))
@@ -237,7 +235,15 @@ def propagate_from_database(
     """:func:`propagate_workflow` with each maneuver's calibration and ``preprocess`` revision
     taken from the database (the newest successful calibration of the maneuver or its block,
     as the output-error propagation takes them); maneuvers without one contribute nothing."""
-    ids = sorted({m.id for ms in groups.values() for m in ms})
+    preprocessed, calibrations = calibrations_from_database(db, sorted({m.id for ms in groups.values() for m in ms}))
+    return propagate_workflow(workflow, groups, preprocessed, calibrations, aircraft, estimator=estimator,
+                              reconstruct_options=reconstruct_options)
+
+
+def calibrations_from_database(db: Any, ids: Sequence[str]) -> tuple[dict[str, Maneuver], dict[str, Calibration]]:
+    """``(preprocessed, calibrations)`` of *ids* for :func:`propagate_calibration`: the newest
+    successful calibration of each maneuver or its block and its ``preprocess`` revision;
+    maneuvers without a successful calibration are left out (they contribute nothing)."""
     preprocessed: dict[str, Maneuver] = {}
     calibrations: dict[str, Calibration] = {}
     for mid in ids:
@@ -246,5 +252,4 @@ def propagate_from_database(
             continue
         calibrations[mid] = Calibration.from_dict(rec.payload)
         preprocessed[mid] = db.maneuver(mid, "preprocess")
-    return propagate_workflow(workflow, groups, preprocessed, calibrations, aircraft, estimator=estimator,
-                              reconstruct_options=reconstruct_options)
+    return preprocessed, calibrations

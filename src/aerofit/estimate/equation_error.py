@@ -356,14 +356,22 @@ class EquationErrorResult:
     calibration: dict[str, Any] = field(default_factory=dict, repr=False)
 
     @property
+    def cov_calibration(self) -> np.ndarray | None:
+        """The parameters' covariance due to the calibration's uncertainty, G C Gᵀ (P × P); None
+        where it was not propagated (:func:`aerofit.estimate.ee_calibration.propagate_calibration`)."""
+        if not self.calibration:
+            return None
+        G = np.asarray(self.calibration["sensitivity"], float)
+        return _ro(G @ np.asarray(self.calibration["cov"], float) @ G.T)
+
+    @property
     def std_calibration(self) -> np.ndarray:
         """Standard error of each parameter due to the calibration's uncertainty, √diag(G C Gᵀ);
-        NaN where it was not propagated (:func:`aerofit.estimate.ee_calibration.propagate_calibration`)."""
-        if not self.calibration:
+        NaN where it was not propagated."""
+        cov = self.cov_calibration
+        if cov is None:
             return _ro(np.full(len(self.names), np.nan))
-        G = np.asarray(self.calibration["sensitivity"], float)
-        C = np.asarray(self.calibration["cov"], float)
-        return _ro(np.sqrt(np.clip(np.einsum("ij,jk,ik->i", G, C, G), 0, None)))
+        return _ro(np.sqrt(np.clip(np.diag(cov), 0, None)))
 
     @property
     def std_total(self) -> np.ndarray:

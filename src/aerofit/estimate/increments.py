@@ -147,10 +147,8 @@ def increments_of(result: EquationErrorResult, data: Sequence[DataLike] | None =
         vals = model.theta[sl]
         idx = [result.names.index(n) for n in pn]
         var = result.cov[np.ix_(idx, idx)]
-        var_total = None
-        if result.calibration:  # the calibration's covariance G C Gᵀ added
-            G = np.asarray(result.calibration["sensitivity"], float)[idx]
-            var_total = var + G @ np.asarray(result.calibration["cov"], float) @ G.T
+        cov_cal = result.cov_calibration  # the calibration's covariance, where it was propagated
+        var_total = None if cov_cal is None else var + cov_cal[np.ix_(idx, idx)]
         if t.dims and items:
             # std of the sample-averaged spline value: w = mean basis row
             w = np.zeros(len(pn))
