@@ -331,6 +331,8 @@ class PipelineResult:
                 for f in failed:
                     item, _, why = str(f).partition(": ")
                     per[item] = why
+            elif s.stage == "equation_error":  # fits stand; what their σ could not carry
+                per = {f"σ total ({n.partition(':')[0]})": n.partition(": ")[2] for n in s.summary.get("notes") or []}
             elif s.stage == "blend":  # the blended model's own checks (continuity, no new extrema)
                 from .aero.blend import failed_checks
 
@@ -776,9 +778,15 @@ class Pipeline:
                 est = EquationError(drop_nonfinite=True, band_hz=self.spec.ee_band_hz)
                 wf = fit_groups(current, data, base_group=groups[ax][0], coefficients=list(coefs), estimator=est)
                 if "calibration" in self.spec.ee_uncertainty:
-                    from .estimate.ee_calibration import propagate_from_database
+                    from .estimate import ee_calibration
 
-                    wf = propagate_from_database(self.db, wf, fitted, self.aircraft, estimator=est)
+                    try:
+                        wf = ee_calibration.propagate_from_database(self.db, wf, fitted, self.aircraft, estimator=est)
+                    except (AerofitError, ValueError, np.linalg.LinAlgError) as exc:
+                        # the fits stand; only their σ total is missing, and the summary says why
+                        msg = f"{ax}: calibration uncertainty not propagated ({type(exc).__name__}: {exc})"
+                        log.warning("equation error %s", msg)
+                        out.setdefault("notes", []).append(msg)
                 current = wf.model
                 for g, fits in {wf.base_group: wf.base_fits, **wf.group_fits}.items():
                     for c, r in fits.items():

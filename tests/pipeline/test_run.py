@@ -100,3 +100,24 @@ def test_a_maneuver_the_calibration_cannot_correct_is_left_uncorrected_and_named
         assert "calibrate" not in stages and "reconstruct" in stages  # from the preprocess revision
         other = [r.stage for r in db.revisions("B6-05-aileron_3211")]
         assert "calibrate" in other
+
+
+def test_a_failed_uncertainty_propagation_keeps_the_fits_and_says_why(
+        campaign: tuple[Path, CampaignSpec], monkeypatch: pytest.MonkeyPatch) -> None:
+    """The equation-error fits stand when the calibration's covariance cannot be propagated:
+    the stage completes, its fits carry no σ total, and its summary names the reason."""
+    import aerofit.estimate.ee_calibration as eec
+    from aerofit.errors import EstimationError
+
+    def fail(*args, **kw):  # type: ignore[no-untyped-def]
+        raise EstimationError("forced by the test")
+
+    monkeypatch.setattr(eec, "propagate_from_database", fail)
+    root, spec = campaign
+    res = run_pipeline(spec, PipelineOptions(db=root / "db-prop", out=root / "out-prop", quiet=True,
+                                             stop_after="equation_error"))
+    ee = res.stage("equation_error").summary
+    assert any("calibration uncertainty not propagated" in n and "forced by the test" in n for n in ee["notes"])
+    fits = [r for per in ee["fits"].values() for r in per.values()]
+    assert fits and not any("std_total" in p for r in fits for p in r["parameters"].values())
+    assert "forced by the test" in res.failures()["equation_error"]["σ total (longitudinal)"]
