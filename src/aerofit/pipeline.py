@@ -250,9 +250,13 @@ DEMO_CALIBRATION: dict[str, Any] = {
     "time_skew": ["alpha_vane", "beta_vane", "phi", "theta", "psi"],
     "input_noise_draws": 30,
     # the campaign is flown in light turbulence: without the wind deviation splines the gust
-    # sideslip biases k_beta (-0.04 for a true +0.03 on block B1, docs/STATUS.md)
+    # sideslip biases k_beta (-0.04 for a true +0.03 on block B1, docs/STATUS.md).  The knots
+    # must be close enough for the splines to follow the gusts up to the Dutch-roll band: the
+    # aircraft weathervanes into a side gust with a lag, so a gust the splines leave in the
+    # residual reads as vane time skew (tau_beta +12...+17 ms, 3-4 sigma, on three of seven
+    # blocks with 3 s knots; all within 2.7 sigma with 1.5 s, twice the calibration time)
     "wind_variation": ["w_n", "w_e", "w_d"],
-    "wind_knot_spacing": 3.0,
+    "wind_knot_spacing": 1.5,
     "wind_variation_sigma": 0.5,
     # ... and its gusts in the short-period band, which no such spline follows, correlate with the
     # aircraft's response: they biased tau_alpha by up to 7 sigma.  The vanes are fitted by
