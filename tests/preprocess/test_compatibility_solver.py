@@ -46,7 +46,12 @@ def _problem(ac, pre, opt):  # type: ignore[no-untyped-def]
     shared = [n for n in opt.estimate] + [f"tau_{o}" for o in opt.time_skew]
     held = {k: 0.0 for k in cm.SENSOR_PARAMETERS if k not in shared}
     ics = [[k for k in cm.IC_PARAMETERS if k != "h0" or "h" in p.z] for p in preps]
-    prob = cm._Problem(preps, shared, [], ics, held, outputs, 9.80665)
+    wv: list[list[str]] = [[] for _ in preps]
+    for m, p in enumerate(preps):
+        if opt.wind_variation:  # as calibrate sets them up
+            p.wind_knots, p.wind_basis = cm.wind_spline(p.t, opt.wind_knot_spacing)
+            wv[m] = [f"d{c}@{j}" for c in opt.wind_variation for j in range(p.wind_basis.shape[1])]
+    prob = cm._Problem(preps, shared, [], ics, held, outputs, 9.80665, wv, opt.wind_variation_sigma)
     x = []
     for n in prob.names:
         base, _, mid = n.partition("[")
@@ -92,6 +97,32 @@ def test_block_jacobian_matches_finite_differences_of_the_whole_model(short_bloc
     np.testing.assert_allclose(N, J.T @ J, rtol=1e-10, atol=1e-8 * np.abs(N).max())
     np.testing.assert_allclose(g, J.T @ r, rtol=1e-10, atol=1e-10 * np.abs(g).max())
     np.testing.assert_array_equal(r, prob.fun(x))
+
+
+def test_jacobian_with_wind_splines_skewed_instrumented_vanes_matches_finite_differences(short_block) -> None:  # type: ignore[no-untyped-def]
+    """The wind-deviation spline columns of skewed vanes are formed from the delayed dy/dW and
+    the basis evaluated at t − τ, and the instrumented outputs' products through the
+    instruments' basis: both against forward differences of the whole model and JᵀJ."""
+    ac, pre = short_block
+    opt = CompatibilityOptions(estimate=cm.DEFAULT_ESTIMATE, time_skew=("alpha_vane", "beta_vane", "phi"),
+                               wind_variation=("w_n", "w_e", "w_d"), wind_knot_spacing=1.5,
+                               instrumented=("alpha_vane", "beta_vane"),
+                               instruments=("q", "p"))  # the analytic flights record no controls: any basis will do
+    prob, x = _problem(ac, pre, opt)
+    wind = [i for i, n in enumerate(prob.names) if n.startswith("dw_")]
+    assert len(wind) > 30
+    x[wind] = 0.3 * np.sin(np.arange(len(wind)))  # a wind deviation away from zero
+    J_all = prob.jac(x)
+    J = J_all[:prob.n_res]  # the prior's pseudo-residual rows (identity / sigma) follow
+    np.testing.assert_array_equal(J_all[prob.n_res:][:, wind], np.eye(len(wind)) / opt.wind_variation_sigma)
+    Jfd = cm._fd_jacobian(prob, x)
+    scale = np.maximum(np.abs(Jfd).max(axis=0), 1e-12)
+    err = np.abs(J - Jfd).max(axis=0) / scale
+    assert err.max() < 2e-4, {n: e for n, e in zip(prob.names, err, strict=True) if e >= 2e-4}
+    assert np.abs(J[:, wind]).max(axis=0).min() > 0.0  # every spline column is seen by the data
+    N, g, r = prob.normal(x)
+    np.testing.assert_allclose(N, J_all.T @ J_all, rtol=1e-10, atol=1e-9 * np.abs(N).max())
+    np.testing.assert_allclose(g, J_all.T @ r, rtol=1e-10, atol=1e-10 * np.abs(g).max())
 
 
 def test_fft_colored_information_matches_convolution_per_column(short_block) -> None:  # type: ignore[no-untyped-def]

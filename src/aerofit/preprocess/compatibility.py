@@ -691,6 +691,7 @@ class _Problem:
         self.nfev = 0
         self._res_cache: dict[bytes, list[dict[str, np.ndarray]]] = {}
         self._jac_cache: tuple[bytes, list[np.ndarray]] | None = None
+        self._lives: list[list[np.ndarray]] = [[] for _ in preps]  # of the cached Jacobian
         self._gram_cache: tuple[bytes, list[list[tuple[np.ndarray, np.ndarray]]]] | None = None
 
     def params(self, theta: np.ndarray, m: int) -> dict[str, float]:
@@ -750,6 +751,7 @@ class _Problem:
         n = p.t.size
         B = np.zeros((n * len(outs), len(keys)))
         if not outs:
+            self._lives[m] = []
             return B
         P = self.params(theta, m)
         Y0 = _model_raw(p, P, self.g)
@@ -781,28 +783,45 @@ class _Problem:
             dW[comp] = ((_model_raw(p, P2, self.g)[:, cols] - Y0c) / 1e-6, np.array(wc), js)
         # d(raw outputs)/d(integrated parameters), (n, outputs, parameters)
         dY = np.stack(dYl, axis=2) if dYl else np.zeros((n, len(outs), 0))
+        basis_tau: dict[float, np.ndarray] = {}  # the wind basis at t - tau, per skew value
+        lives: list[np.ndarray] = []
         for i, o in enumerate(outs):
             ks, bs = _OUTPUT_ERRORS.get(o, (None, None))
             scale = 1.0 + P[ks] if ks else 1.0
             G = B[i * n:(i + 1) * n]  # filled with d y_o / d key (sign flipped at the end)
             G[:, integ] = scale * dY[:, i, :]
             live = list(integ)
-            for dy_dw, w_cols, w_js in dW.values():
-                if np.any(dy_dw[:, i]):
-                    assert p.wind_basis is not None
-                    G[:, w_cols] = (scale * dy_dw[:, i])[:, None] * p.wind_basis[:, w_js]
-                    live += [int(c) for c in w_cols]
+            winds = [(scale * dy_dw[:, i], w_cols, w_js) for dy_dw, w_cols, w_js in dW.values() if np.any(dy_dw[:, i])]
             if ks in keys:
                 G[:, keys.index(ks)] = Y0[:, _COLUMN[o]]
                 live.append(keys.index(ks))
             tau_key = f"tau_{o}"
             tau = P.get(tau_key, 0.0)
+            if winds and not (tau and n >= 4):
+                assert p.wind_basis is not None
+                for g_w, w_cols, w_js in winds:
+                    G[:, w_cols] = g_w[:, None] * p.wind_basis[:, w_js]
+                if tau:  # the slow delay below shifts them with the other columns
+                    live += [int(c) for g_w, w_cols, w_js in winds for c in w_cols]
             if tau or tau_key in keys:
                 if n >= 4:
-                    stack = np.ascontiguousarray(np.column_stack([G[:, live], Y0[:, _COLUMN[o]]]))
+                    # a wind-spline column is (dy/dW)(t)·B_j(t): delayed, (dy/dW)(t−τ)·B_j(t−τ),
+                    # so only the three dy/dW columns go through the spline and the basis is
+                    # evaluated at the shifted times (exact, and a few columns instead of ~100)
+                    stack = np.ascontiguousarray(np.column_stack([G[:, live]] + [g_w for g_w, _, _ in winds]
+                                                                 + [Y0[:, _COLUMN[o]]]))
                     val, der = _kin.spline_delay(p.t, stack, float(tau), True)
                     if tau:
-                        G[:, live] = val[:, :-1]
+                        G[:, live] = val[:, :len(live)]
+                        if winds:
+                            assert p.wind_knots is not None
+                            Bt = basis_tau.get(float(tau))
+                            if Bt is None:
+                                Bt = BSpline.design_matrix(np.clip(p.t - tau, p.t[0], p.t[-1]), p.wind_knots,
+                                                           WIND_SPLINE_DEGREE).toarray()
+                                basis_tau[float(tau)] = Bt
+                            for c, (_, w_cols, w_js) in enumerate(winds):
+                                G[:, w_cols] = val[:, len(live) + c][:, None] * Bt[:, w_js]
                     dtau = -scale * der[:, -1]
                 else:  # too short for the compiled spline: difference the slow one
                     if tau:
@@ -814,12 +833,19 @@ class _Problem:
                     G[:, keys.index(tau_key)] = dtau
             if bs in keys:
                 G[:, keys.index(bs)] = 1.0
+            # the columns this output can see (most outputs see few of the wind-spline ones):
+            # sign, missing samples and projection on those alone
+            written = set(integ) | {int(c) for _, w_cols, _ in winds for c in w_cols}
+            written |= {keys.index(k) for k in (ks, tau_key, bs) if k in keys}
+            cols_o = np.array(sorted(written), dtype=np.intp)
             np.negative(G, out=G)
             bad = ~np.isfinite(p.z[o])
             if bad.any():
                 G[bad] = 0.0
             if o in p.instrumented:
                 G[:] = p.project(o, G)
+            lives.append(cols_o)
+        self._lives[m] = lives
         return B
 
     def raw_jacobian_blocks(self, theta: np.ndarray) -> list[np.ndarray]:
@@ -827,6 +853,12 @@ class _Problem:
         if self._jac_cache is None or self._jac_cache[0] != key:
             self._jac_cache = (key, [self._raw_jacobian_block(theta, m) for m in range(len(self.preps))])
         return self._jac_cache[1]
+
+    def live_columns(self, theta: np.ndarray, m: int) -> list[np.ndarray]:
+        """Per output of maneuver m (``rows[m]`` order), the columns of its Jacobian block that
+        can be nonzero (the others are exactly zero)."""
+        self.raw_jacobian_blocks(theta)
+        return self._lives[m]
 
     def jacobian_blocks(self, theta: np.ndarray) -> list[np.ndarray]:
         """Weighted Jacobian blocks (rows of maneuver m, columns ``idx[m]``)."""
@@ -853,17 +885,27 @@ class _Problem:
         if self._gram_cache is None or self._gram_cache[0] != key:
             grams = []
             for m, B in enumerate(self.raw_jacobian_blocks(theta)):
-                n = self.preps[m].t.size
+                p = self.preps[m]
+                n = p.t.size
                 gm = []
-                for i in range(len(self.rows[m])):
+                lives = self.live_columns(theta, m)
+                for i, (o, _) in enumerate(self.rows[m]):
                     Bi = B[i * n:(i + 1) * n]
-                    mag = np.abs(Bi)
-                    peak = mag.max(axis=0)
-                    live = np.flatnonzero(peak > 0.0)
+                    cand = lives[i]
+                    if o in p.instrumented and p.instrument_basis is not None:
+                        # projected rows Q Qᵀ G: their product is (QᵀG)ᵀ(QᵀG), through the
+                        # instruments' few dimensions instead of the record's samples
+                        H = p.instrument_basis.T @ Bi[:, cand]
+                        gm.append((cand, H.T @ H))
+                        continue
+                    mag = np.abs(Bi[:, cand])
+                    peak = mag.max(axis=0) if n else np.zeros(cand.size)
+                    keep = peak > 0.0
+                    live = cand[keep]
                     Bl = np.ascontiguousarray(Bi[:, live])
                     # row support of each column: below 1e-15 of its peak a column counts as
                     # zero (a delayed spline column decays by ~0.27 per sample past its support)
-                    nz = mag[:, live] > 1e-15 * peak[live]
+                    nz = mag[:, keep] > 1e-15 * peak[keep]
                     lo = np.argmax(nz, axis=0)
                     hi = n - np.argmax(nz[::-1], axis=0)
                     if np.sum(hi - lo) < 0.7 * n * live.size:  # sparse enough to pay off
