@@ -749,7 +749,7 @@ class _Problem:
         outs = self._outs(m)
         keys = self.keys[m]
         n = p.t.size
-        B = np.zeros((n * len(outs), len(keys)))
+        B = np.zeros((n * len(outs), len(keys)), order="F")  # filled and read by columns
         if not outs:
             self._lives[m] = []
             return B
