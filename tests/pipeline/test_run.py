@@ -31,6 +31,17 @@ def campaign(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, CampaignSp
     return root, CampaignSpec.from_toml(root / "campaign.toml")
 
 
+def _without_turbulence_treatment(spec: CampaignSpec) -> CampaignSpec:
+    """The campaign definition with the calibration's gust options (wind splines, instrumental
+    variables) left out: the failure-handling tests below do not depend on them, and they
+    triple the calibration's time."""
+    import dataclasses
+
+    turbulence = {"wind_variation", "wind_knot_spacing", "wind_variation_sigma", "instrumented", "instruments"}
+    assert spec.calibration is not None and turbulence <= set(spec.calibration)
+    return dataclasses.replace(spec, calibration={k: v for k, v in spec.calibration.items() if k not in turbulence})
+
+
 def test_the_whole_pipeline_runs_on_delivered_files_and_resumes(campaign: tuple[Path, CampaignSpec]) -> None:
     root, spec = campaign
     assert len(spec.files) == 18 and spec.mapping is not None
@@ -66,6 +77,9 @@ def test_the_whole_pipeline_runs_on_delivered_files_and_resumes(campaign: tuple[
         assert {"s3b-files-ee", "s3b-files-oe", "s3b-files-updated"} <= set(db.models())
         raw = db.maneuver(db.ids()[0], "raw")
         assert raw.data.channel("alpha_vane").provenance == "raw"  # raw data untouched by the stages
+        # the example's gust treatment reached the calibration: wind splines per maneuver
+        rec = db.calibration_for(db.ids()[0])
+        assert rec is not None and rec.payload["wind_profiles"] and rec.payload["options"]["instrumented"]
     # second run: every stage but the report is reused from the database
     again = run_pipeline(spec, opt)
     assert [s.reused for s in again.stages] == [True] * (len(STAGES) - 1) + [False]
@@ -90,8 +104,8 @@ def test_a_maneuver_the_calibration_cannot_correct_is_left_uncorrected_and_named
         return real(data, cal, aircraft, maneuver_id=maneuver_id, **kw)
 
     monkeypatch.setattr(pp, "apply_calibration", apply)
-    res = run_pipeline(spec, PipelineOptions(db=root / "db-apply", out=root / "out-apply", quiet=True,
-                                             stop_after="reconstruct"))
+    res = run_pipeline(_without_turbulence_treatment(spec),
+                       PipelineOptions(db=root / "db-apply", out=root / "out-apply", quiet=True, stop_after="reconstruct"))
     cal = res.stage("calibrate").summary
     assert cal["failed"] == [] and list(cal["not_applied"]) == [victim]
     assert "forced by the test" in res.failures()["calibrate"][victim]
@@ -114,8 +128,8 @@ def test_a_failed_uncertainty_propagation_keeps_the_fits_and_says_why(
 
     monkeypatch.setattr(eec, "propagate_from_database", fail)
     root, spec = campaign
-    res = run_pipeline(spec, PipelineOptions(db=root / "db-prop", out=root / "out-prop", quiet=True,
-                                             stop_after="equation_error"))
+    res = run_pipeline(_without_turbulence_treatment(spec),
+                       PipelineOptions(db=root / "db-prop", out=root / "out-prop", quiet=True, stop_after="equation_error"))
     ee = res.stage("equation_error").summary
     assert any("calibration uncertainty not propagated" in n and "forced by the test" in n for n in ee["notes"])
     fits = [r for per in ee["fits"].values() for r in per.values()]
