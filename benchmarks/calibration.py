@@ -17,7 +17,10 @@ Timed in the same process, after a warm-up that compiles the numba kernels:
 
 Prints wall and CPU seconds of each, the ratios, and the largest difference of the estimates
 (and of their standard errors) between the paths, in units of the reference's standard errors.
-Options: the campaign's (tests/preprocess/score_campaign.py).
+Options: the campaign's (tests/preprocess/score_campaign.py); with ``--demo-options`` the demo's
+(``aerofit.pipeline.DEMO_CALIBRATION``: wind-deviation splines every 1.5 s, instrumented vanes,
+several hundred parameters per block), where ``--no-scipy`` leaves out the dense-QR path and
+``--baseline-rev cc1cd25`` times the Jacobian before its stop-17 rewrites.
 """
 
 from __future__ import annotations
@@ -77,6 +80,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--block", default="B1")
     ap.add_argument("--baseline-rev", default="227cae2", help="git revision of the 'head' baseline ('' to skip)")
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--demo-options", action="store_true", help="the demo's calibration options (gust treatment)")
+    ap.add_argument("--no-scipy", action="store_true", help="skip the SciPy LM path")
     args = ap.parse_args(argv)
 
     from aerofit.preprocess import compatibility as cm
@@ -91,6 +96,10 @@ def main(argv: list[str] | None = None) -> int:
     base = load_revision(args.baseline_rev) if args.baseline_rev else None
 
     def options(mod: types.ModuleType, **kw: Any) -> Any:
+        if args.demo_options:
+            from aerofit.pipeline import DEMO_CALIBRATION
+
+            return mod.CompatibilityOptions.from_dict({**DEMO_CALIBRATION, **kw})
         return mod.CompatibilityOptions(estimate=ESTIMATE, time_skew=TIME_SKEW, input_noise_draws=30, **kw)
 
     # warm-up: numba kernels compiled (or loaded from cache) outside the timings
@@ -103,14 +112,15 @@ def main(argv: list[str] | None = None) -> int:
     runs: dict[str, tuple[float, float, Any]] = {}
     if base is not None:
         runs["head"] = timed(lambda: base.calibrate(mans, ac, options(base), block=args.block), args.repeat)
-    runs["scipy"] = timed(lambda: cm.calibrate(mans, ac, options(cm), solver=cm.scipy_solver, block=args.block),
-                          args.repeat)
+    if not args.no_scipy:
+        runs["scipy"] = timed(lambda: cm.calibrate(mans, ac, options(cm), solver=cm.scipy_solver, block=args.block),
+                              args.repeat)
     runs["normal"] = timed(lambda: cm.calibrate(mans, ac, options(cm), block=args.block), args.repeat)
 
     for k, (w, c, cal) in runs.items():
         print(f"{k:<7} wall {w:7.2f} s  cpu {c:7.2f} s  success {cal.success}  nfev {cal.nfev:5d}  "
               f"cost {cal.cost:.6f}  {cal.message}")
-    ref_key = "head" if "head" in runs else "scipy"
+    ref_key = "head" if "head" in runs else "scipy" if "scipy" in runs else "normal"
     ref = runs[ref_key][2]
     for k in runs:
         if k == ref_key:
