@@ -153,3 +153,38 @@ def test_dryden_correlated_prior_whitens_its_covariance_and_recovers_the_errors(
     for k in CHECKED:
         v, s = cal.value(k), cal.std_of(k)
         assert abs(v - getattr(ERRORS, k)) < 3 * s, (k, v, getattr(ERRORS, k), s)
+
+
+def test_estimated_gust_intensity_shrinks_in_calm_air_and_keeps_the_gusts(gusty) -> None:  # type: ignore[no-untyped-def]
+    """Option estimate_wind_sigma (EM on the spline prior's σ, started at 0.5 m/s).  Known answers:
+    the same three flights in the constant wind W0 (no gust: the splines have nothing to follow)
+    and in the gusts of the module docstring (cross-track gust rms 0.33 m/s on LAT, vertical
+    0.21 m/s on LON, none on TURN)."""
+    ac, _, pre, *_ = gusty
+    rng = np.random.default_rng(12)
+    calm = [preprocess(measure(truth(fl, np.arange(0, T, 0.02), wind=tuple(W0)), ac, ERRORS, rng, maneuver_id=name),
+                       ac).data for name, fl, T, _ in _flights()]
+    opts = dict(input_noise_draws=20, estimate=(*CHECKED, "w_n", "w_e"), wind_variation=("w_n", "w_e", "w_d"),
+                wind_knot_spacing=3.0, wind_variation_sigma=0.5)
+    fixed = calibrate(calm, ac, CompatibilityOptions(**opts), block="C")  # type: ignore[arg-type]
+    em_calm = calibrate(calm, ac, CompatibilityOptions(**opts, estimate_wind_sigma=True), block="C")  # type: ignore[arg-type]
+    em_gust = calibrate(pre, ac, CompatibilityOptions(**opts, estimate_wind_sigma=True), block="B1")  # type: ignore[arg-type]
+    for cal in (fixed, em_calm, em_gust):
+        assert cal.success, cal.message
+        for k in CHECKED:
+            v, s = cal.value(k), cal.std_of(k)
+            assert abs(v - getattr(ERRORS, k)) < 3 * s, (k, v, getattr(ERRORS, k), s)
+
+    def sigmas(cal: Calibration) -> dict[str, float]:
+        note = next(n for n in cal.notes if n.startswith("gust intensity"))
+        return {part.split()[0]: float(part.split()[1]) for part in note.split(": ", 1)[1].split(", ")}
+
+    s_calm, s_gust = sigmas(em_calm), sigmas(em_gust)
+    assert set(s_calm) == {"w_n", "w_e", "w_d"} and max(s_calm.values()) < 0.1, s_calm  # no gust: far below 0.5
+    # the gusts are there: each component well above calm air, and not above the gusts' own rms
+    assert all(0.05 < s_gust[c] < 0.35 and s_gust[c] > 2 * s_calm[c] for c in ("w_n", "w_e", "w_d")), (s_gust, s_calm)
+    # in calm air the tighter prior buys back the precision the fixed 0.5 m/s prior gives away
+    # (seed 12: b_V σ 0.074 -> 0.004 m/s, b_beta 6.9e-4 -> 6.9e-5 rad, k_beta 4.7e-3 -> 3.0e-3;
+    # k_alpha, which the wind hardly touches, 1.2e-3 -> 1.4e-3 with the coloured-residual term)
+    for k in ("k_beta", "b_beta", "b_V"):
+        assert em_calm.std_of(k) < 0.8 * fixed.std_of(k), (k, em_calm.std_of(k), fixed.std_of(k))

@@ -42,7 +42,10 @@ deviation ``wind_variation_sigma`` (the turbulence intensity): a maximum a-poste
 estimate, i.e. pseudo-observations ``c/σ_w`` appended to the residuals.  It is the smoothing
 counterpart of a filter-error (Kalman) treatment of turbulence with a Gauss–Markov wind, at
 the cost of a few dozen linear parameters per maneuver, whose Jacobian columns are exact and
-cheap (the wind only enters the air data, not the integration).  Gust content faster than
+cheap (the wind only enters the air data, not the integration).  The intensity can be left to
+the data (option ``estimate_wind_sigma``: empirical Bayes, an EM step on σ_w between solver
+runs): in calm air it shrinks to a few cm/s and the splines stop costing precision (b_V's
+standard error 18× smaller on the analytic flights of the tests).  Gust content faster than
 the knot spacing stays in the residuals; the vane scale factors are then determined by the
 maneuver's own faster sideslip and angle-of-attack motion.
 
@@ -116,6 +119,9 @@ OUTPUT_UNITS = {"V": "m/s", "alpha_vane": "rad", "beta_vane": "rad", "phi": "rad
 _SIGMA0 = {"V": 0.5, "alpha_vane": 0.003, "beta_vane": 0.003, "phi": 0.003, "theta": 0.003, "psi": 0.005,
            "vn": 0.2, "ve": 0.2, "vd": 0.2, "h": 2.0}
 _GROUND = ("vn", "ve", "vd")
+# floor of the estimated gust intensity (option estimate_wind_sigma) [m/s]: in calm air the EM
+# steps shrink it towards zero only geometrically, and a prior this tight already pins the splines
+_PRIOR_SIGMA_MIN = 0.01
 # floors of the re-estimated noise std: a noise-free channel (e.g. altitude computed from a
 # smooth static pressure) must not outweigh the others through model details it cannot see
 _SIGMA_MIN = {"V": 0.02, "alpha_vane": 1e-4, "beta_vane": 1e-4, "phi": 1e-4, "theta": 1e-4, "psi": 1e-4,
@@ -215,6 +221,11 @@ class CompatibilityOptions:
         with ``wind_scale_length`` [m] the coefficients are correlated as Dryden turbulence of
         that scale length is (frozen turbulence at the maneuver's mean airspeed, the transverse
         correlation function ``σ² e^(−ξ)(1 − ξ/2)``, ``ξ = V|Δt|/L``), else independent.
+    estimate_wind_sigma : estimate the prior std (the gust intensity) per wind component from the
+        data instead of holding ``wind_variation_sigma`` (its starting value): an EM step between
+        solver runs, ``σ² = mean(c² + posterior variance)`` over the block's spline coefficients
+        (empirical Bayes; up to ``noise_iterations + 6`` solver runs).  The estimates are in the
+        result's notes.
     instrumented : outputs fitted by instrumental variables (module docstring: turbulence), e.g.
         ``("alpha_vane",)``: their residuals are projected, per maneuver, onto the span of the
         *instruments*, measured control channels (``("de",)``) each delayed by 0 …
@@ -242,6 +253,7 @@ class CompatibilityOptions:
     wind_variation: tuple[str, ...] = ()
     wind_knot_spacing: float = 3.0
     wind_variation_sigma: float = 0.5
+    estimate_wind_sigma: bool = False
     wind_scale_length: float | None = None
     instrumented: tuple[str, ...] = ()
     instruments: tuple[str, ...] = ()
@@ -670,6 +682,8 @@ class _Problem:
         self.names = names
         # (indices, L⁻¹) per maneuver and wind component
         self.priors: list[tuple[np.ndarray, np.ndarray]] = []
+        self.prior_components: list[str] = []  # wind component of each prior group
+        self.prior_sigma = {c: float(prior_sigma) for c in ("n", "e", "d")}
         for m in range(len(preps)):
             for comp in ("n", "e", "d"):
                 ix = np.array([self.idx[m][c] for c, k in enumerate(self.keys[m]) if k.startswith(f"dw_{comp}@")],
@@ -677,6 +691,7 @@ class _Problem:
                 if ix.size:
                     Li = (priors or {}).get((m, comp))
                     self.priors.append((ix, np.eye(ix.size) / float(prior_sigma) if Li is None else np.asarray(Li)))
+                    self.prior_components.append(comp)
         self.sigma = {o: _SIGMA0[o] for o in outputs}
         self.rows: list[list[tuple[str, slice]]] = []
         start = 0
@@ -693,6 +708,26 @@ class _Problem:
         self._jac_cache: tuple[bytes, list[np.ndarray]] | None = None
         self._lives: list[list[np.ndarray]] = [[] for _ in preps]  # of the cached Jacobian
         self._gram_cache: tuple[bytes, list[list[tuple[np.ndarray, np.ndarray]]]] | None = None
+
+    def reestimate_prior_sigma(self, theta: np.ndarray, cov: np.ndarray) -> dict[str, float]:
+        """One EM step for the wind-spline prior's standard deviation, per wind component:
+        ``σ² ← Σ (|L₁⁻¹c|² + tr(L₁⁻¹ P L₁⁻ᵀ)) / K`` over the component's coefficient groups, with
+        ``L₁⁻¹`` the whitener of unit σ (the prior's correlation), ``c`` the estimate and ``P`` its
+        posterior covariance (*cov*, the inverse of the normal matrix); the priors are rescaled.
+        Returns the new σ per component."""
+        acc: dict[str, list[float]] = {}
+        for (ix, Li), comp in zip(self.priors, self.prior_components, strict=True):
+            L1 = Li * self.prior_sigma[comp]
+            w = L1 @ theta[ix]
+            a = acc.setdefault(comp, [0.0, 0.0])
+            a[0] += float(w @ w + np.trace(L1 @ cov[np.ix_(ix, ix)] @ L1.T))
+            a[1] += ix.size
+        new = {c: float(np.sqrt(max(v / max(k, 1), 0.0))) for c, (v, k) in acc.items()}
+        new = {c: max(v, _PRIOR_SIGMA_MIN) for c, v in new.items()}
+        self.priors = [(ix, Li * (self.prior_sigma[comp] / new[comp]))
+                       for (ix, Li), comp in zip(self.priors, self.prior_components, strict=True)]
+        self.prior_sigma.update(new)
+        return new
 
     def params(self, theta: np.ndarray, m: int) -> dict[str, float]:
         P = {k: 0.0 for k in SENSOR_PARAMETERS}
@@ -1385,7 +1420,8 @@ def _calibrate(
                            float("nan"), tuple(notes), opts_dict)
 
     res = None
-    for it in range(max(1, opt.noise_iterations)):
+    em = bool(opt.estimate_wind_sigma and prob.priors)
+    for it in range(max(1, opt.noise_iterations) + (6 if em else 0)):
         try:
             with np.errstate(invalid="ignore", over="ignore"):
                 extra: dict[str, Any] = {"normal": prob.normal} if getattr(solve, "uses_normal_equations", False) else {}
@@ -1408,9 +1444,23 @@ def _calibrate(
                 counts[o] += int(ok.sum())
         new_sigma = {o: max(np.sqrt(sums[o] / max(counts[o], 1)), _SIGMA_MIN[o]) for o in outputs}
         change = max(abs(new_sigma[o] / prob.sigma[o] - 1.0) for o in outputs)
+        if em:  # the gust intensity, by an EM step at the noise levels the solver ran with
+            old = dict(prob.prior_sigma)
+            Nm = prob.normal(theta)[0]
+            dn = np.sqrt(np.maximum(np.diag(Nm), 1e-300))
+            try:
+                post = np.linalg.inv(Nm / np.outer(dn, dn)) / np.outer(dn, dn)
+            except np.linalg.LinAlgError as exc:
+                return failed(f"gust intensity not estimable (normal matrix singular: {exc})", theta)
+            new_w = prob.reestimate_prior_sigma(theta, post)
+            change = max(change, *(abs(new_w[c] / old[c] - 1.0) for c in new_w))
         prob.sigma = new_sigma
         if change < 0.02 and it > 0:
             break
+    if em:
+        notes.append("gust intensity (wind-spline prior std) estimated: "
+                     + ", ".join(f"w_{c} {v:.3f} m/s" for c, v in prob.prior_sigma.items()
+                                 if c in prob.prior_components))
     r = prob.fun(theta)
     if not np.all(np.isfinite(r)):
         return failed("residuals are not finite at the solution", theta)
