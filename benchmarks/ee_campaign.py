@@ -322,22 +322,29 @@ def main() -> None:
         all_flaps += flap_rows(wf, truth_workflows[axis])
     tab = Table(title="Well-excited parameters vs truth (base groups): pass = within 2σ and 5%")
     for c in ("parameter", "estimate", "σ", "σ total", "truth (structure)", "truth (local ∂)", "z", "z total",
-              "rel. err", "pass σ", "pass σ total", "x meas, y truth", "x truth, y meas"):
+              "rel. err", "σ total rel.", "pass σ", "pass σ total", "x meas, y truth", "x truth, y meas"):
         tab.add_column(c, justify="left" if c == "parameter" else "right")
     n_pass = n_pass_total = 0
+    determinable = []  # 5 % is within 2 σ total: the criterion can be met by a correct estimate
     for r in all_rows:
         ok = abs(r["z"]) <= 2 and r["rel"] <= 0.05
         ok_total = abs(r["z_total"]) <= 2 and r["rel"] <= 0.05
         r["pass"], r["pass_total"] = ok, ok_total
         n_pass += ok
         n_pass_total += ok_total
+        rel_total = r["std_total"] / abs(r["truth"]) if r["truth"] else math.inf
+        if rel_total <= 0.025:
+            determinable.append(ok_total)
         tab.add_row(escape(r["parameter"]), f"{r['value']:.5g}", f"{r['std']:.2g}", f"{r['std_total']:.2g}",
                     f"{r['truth']:.5g}", f"{r['truth_local']:.5g}" if math.isfinite(r["truth_local"]) else "",
-                    f"{r['z']:+.2f}", f"{r['z_total']:+.2f}", f"{100 * r['rel']:.1f}%", "yes" if ok else "NO",
-                    "yes" if ok_total else "NO", f"{r['x_meas_y_truth']:.5g}", f"{r['x_truth_y_meas']:.5g}")
+                    f"{r['z']:+.2f}", f"{r['z_total']:+.2f}", f"{100 * r['rel']:.1f}%", f"{100 * rel_total:.1f}%",
+                    "yes" if ok else "NO", "yes" if ok_total else "NO", f"{r['x_meas_y_truth']:.5g}",
+                    f"{r['x_truth_y_meas']:.5g}")
     con.print(tab)
     con.print(f"well-excited within 2σ and 5%: {n_pass}/{len(all_rows)} with the fit's σ, "
               f"{n_pass_total}/{len(all_rows)} with σ total (calibration's covariance included)")
+    con.print(f"determinable to 5 % (σ total <= 2.5 % of the truth): {len(determinable)}/{len(all_rows)}, "
+              f"of which {sum(determinable)} pass with σ total")
     ftab = Table(title="Rolling-moment flap increments (% of cruise value): pass = within ±3 points of the paper")
     for c in ("group", "effect", "flap", "estimate", "paper", "truth (structure)", "diff", "σ [points]",
               "σ total [points]", "pass"):
