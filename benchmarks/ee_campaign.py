@@ -359,6 +359,9 @@ def main() -> None:
                      f"{r['std_total_points']:.1f}", "yes" if ok else "NO")
     con.print(ftab)
     con.print(f"flap increments within ±3 points: {f_pass}/{len(all_flaps)}")
+    f_det = [r["pass"] for r in all_flaps if r["std_total_points"] <= 1.5]  # ±3 points is within 2σ total
+    con.print(f"determinable to ±3 points (σ total <= 1.5 points): {len(f_det)}/{len(all_flaps)}, "
+              f"of which {sum(f_det)} pass")
     cl = workflows["lateral"].base_fits["Cl"].fit
     con.print(f"cruise rolling moment ({workflows['lateral'].base_group}): F {cl.F:.1f}%  Ub {100 * cl.Ub:.1f}%  "
               f"Uv {100 * cl.Uv:.1f}%  Uc {100 * cl.Uc:.1f}%   (paper: F 86.8%, Ub 0%, Uv 1.7%, Uc 98.3%)")
