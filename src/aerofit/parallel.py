@@ -197,8 +197,11 @@ class Engine:
                 env = {k: v for k, v in (dask.config.get("distributed.nanny.pre-spawn-environ", {}) or {}).items()
                        if k != "MALLOC_TRIM_THRESHOLD_"}
                 with dask.config.set({"distributed.nanny.pre-spawn-environ": env}):
+                    # dashboard_address=None does not switch the dashboard off in the installed
+                    # distributed (it serves on 127.0.0.1:8787 and warns when a second run finds
+                    # the port taken): an explicit loopback address on a free port
                     self._cluster = LocalCluster(n_workers=int(self.workers or 1), threads_per_worker=1,
-                                                 processes=True, dashboard_address=None, host="127.0.0.1")
+                                                 processes=True, dashboard_address="127.0.0.1:0", host="127.0.0.1")
                 self._client = Client(self._cluster)
         return self
 

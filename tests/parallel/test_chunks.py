@@ -42,6 +42,12 @@ def test_chunked_map_with_common_arguments_matches_in_process() -> None:
     assert ref[7] == 3.0 * 1.0 + 7
     done: list[int] = []
     with Engine(workers=2) as eng:
+        # everything the local cluster serves listens on the loopback interface only: the
+        # scheduler, the workers and the dashboard's HTTP server (its sockets, as bound)
+        listening = [eng._cluster.scheduler_address,
+                     *(w["host"] for w in eng._client.scheduler_info()["workers"].values()),
+                     *(sock.getsockname()[0] for sock in eng._cluster.scheduler.http_server._sockets.values())]
+        assert len(listening) >= 4 and all("127.0.0.1" in a for a in listening), listening
         handle = eng.share(table)  # one copy per worker, for both maps below
         assert eng.slots == 2
         for size in (None, 7):

@@ -228,7 +228,7 @@ def test_aerofit_run_on_dask_with_workers_killed_mid_stage(campaign: Path, refer
     # over (reruns, then the items alone): the poisoned maneuver kills a few workers, not a dozen,
     # before it is reported.  Dask's own reruns: tests/parallel/test_worker_killed.py
     with dask.config.set({"distributed.scheduler.allowed-failures": 1}), \
-            distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+            distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address="127.0.0.1:0",
                                      host="127.0.0.1") as cluster, distributed.Client(cluster) as client:
         client.register_plugin(Saboteur(str(log)))
         rc = main(["--db", str(db_path), "-q", "run", str(campaign), "--out", str(root / "dask-out"),
