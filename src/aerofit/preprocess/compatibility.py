@@ -1421,6 +1421,7 @@ def _calibrate(
 
     res = None
     em = bool(opt.estimate_wind_sigma and prob.priors)
+    em_change = 0.0
     for it in range(max(1, opt.noise_iterations) + (6 if em else 0)):
         try:
             with np.errstate(invalid="ignore", over="ignore"):
@@ -1453,7 +1454,8 @@ def _calibrate(
             except np.linalg.LinAlgError as exc:
                 return failed(f"gust intensity not estimable (normal matrix singular: {exc})", theta)
             new_w = prob.reestimate_prior_sigma(theta, post)
-            change = max(change, *(abs(new_w[c] / old[c] - 1.0) for c in new_w))
+            em_change = max(abs(new_w[c] / old[c] - 1.0) for c in new_w)
+            change = max(change, em_change)
         prob.sigma = new_sigma
         if change < 0.02 and it > 0:
             break
@@ -1461,6 +1463,9 @@ def _calibrate(
         notes.append("gust intensity (wind-spline prior std) estimated: "
                      + ", ".join(f"w_{c} {v:.3f} m/s" for c, v in prob.prior_sigma.items()
                                  if c in prob.prior_components))
+        if em_change >= 0.02:  # EM is slow where the data hardly inform the intensity: say so
+            notes.append(f"gust intensity not converged: it still changed by {100 * em_change:.1f} % in the last of "
+                         f"{it + 1} solver runs (raise noise_iterations)")
     r = prob.fun(theta)
     if not np.all(np.isfinite(r)):
         return failed("residuals are not finite at the solution", theta)
