@@ -722,8 +722,7 @@ class _Problem:
             a = acc.setdefault(comp, [0.0, 0.0])
             a[0] += float(w @ w + np.trace(L1 @ cov[np.ix_(ix, ix)] @ L1.T))
             a[1] += ix.size
-        new = {c: float(np.sqrt(max(v / max(k, 1), 0.0))) for c, (v, k) in acc.items()}
-        new = {c: max(v, _PRIOR_SIGMA_MIN) for c, v in new.items()}
+        new = {c: max(float(np.sqrt(v / k)), _PRIOR_SIGMA_MIN) for c, (v, k) in acc.items()}
         self.priors = [(ix, Li * (self.prior_sigma[comp] / new[comp]))
                        for (ix, Li), comp in zip(self.priors, self.prior_components, strict=True)]
         self.prior_sigma.update(new)
@@ -818,7 +817,6 @@ class _Problem:
             dW[comp] = ((_model_raw(p, P2, self.g)[:, cols] - Y0c) / 1e-6, np.array(wc), js)
         # d(raw outputs)/d(integrated parameters), (n, outputs, parameters)
         dY = np.stack(dYl, axis=2) if dYl else np.zeros((n, len(outs), 0))
-        basis_tau: dict[float, np.ndarray] = {}  # the wind basis at t - tau, per skew value
         lives: list[np.ndarray] = []
         for i, o in enumerate(outs):
             ks, bs = _OUTPUT_ERRORS.get(o, (None, None))
@@ -832,7 +830,7 @@ class _Problem:
                 live.append(keys.index(ks))
             tau_key = f"tau_{o}"
             tau = P.get(tau_key, 0.0)
-            if winds and not (tau and n >= 4):
+            if winds and (not tau or n < 4):  # (a skewed output of >= 4 samples: below, shifted)
                 assert p.wind_basis is not None
                 for g_w, w_cols, w_js in winds:
                     G[:, w_cols] = g_w[:, None] * p.wind_basis[:, w_js]
@@ -850,11 +848,8 @@ class _Problem:
                         G[:, live] = val[:, :len(live)]
                         if winds:
                             assert p.wind_knots is not None
-                            Bt = basis_tau.get(float(tau))
-                            if Bt is None:
-                                Bt = BSpline.design_matrix(np.clip(p.t - tau, p.t[0], p.t[-1]), p.wind_knots,
-                                                           WIND_SPLINE_DEGREE).toarray()
-                                basis_tau[float(tau)] = Bt
+                            Bt = BSpline.design_matrix(np.clip(p.t - tau, p.t[0], p.t[-1]), p.wind_knots,
+                                                       WIND_SPLINE_DEGREE).toarray()
                             for c, (_, w_cols, w_js) in enumerate(winds):
                                 G[:, w_cols] = val[:, len(live) + c][:, None] * Bt[:, w_js]
                     dtau = -scale * der[:, -1]
