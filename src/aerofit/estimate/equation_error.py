@@ -1282,13 +1282,13 @@ class EquationError:
                 r = corr[est[a], est[b]]
                 if abs(r) > self.corr_threshold:
                     cpar.append((names[est[a]], names[est[b]], float(r)))
-        for a, b, r in creg:
-            msgs.append(f"regressors of {a} and {b} are correlated (r = {r:+.3f}) in this group: "
+        for na, nb, r in creg:
+            msgs.append(f"regressors of {na} and {nb} are correlated (r = {r:+.3f}) in this group: "
                         f"hold one at its baseline value (fixed = ...) and estimate the other, "
                         f"as the paper did for the α̇ and q terms of Cm")
-        for a, b, r in cpar:
-            if not any({a, b} == {x, y} for x, y, _ in creg):
-                msgs.append(f"estimates of {a} and {b} are correlated (r = {r:+.3f}): consider fixing one")
+        for na, nb, r in cpar:
+            if not any({na, nb} == {x, y} for x, y, _ in creg):
+                msgs.append(f"estimates of {na} and {nb} are correlated (r = {r:+.3f}): consider fixing one")
         weak = self._weak_knots(model, design)
         for w in weak:
             msgs.append(f"knot with little data: {w}")
