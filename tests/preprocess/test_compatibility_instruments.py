@@ -31,6 +31,7 @@ V0 = 62.0
 # with the elevator doublets; the kinematic angle of attack takes up SHARE of it, LEAD earlier
 _GUST = ((0.012, 0.6, 0.3), (0.010, 0.95, 1.1), (0.008, 1.3, 2.0))
 SHARE, LEAD = 0.7, 0.15
+ESTIMATE = ("k_alpha", "b_alpha", "k_beta", "b_beta", "b_V", "b_ax", "b_ay", "b_az", "b_p", "b_q", "b_r", "w_n", "w_e")
 
 
 def _gust(t):  # type: ignore[no-untyped-def]
@@ -72,8 +73,7 @@ def _fit():  # type: ignore[no-untyped-def]
         de = _elevator(t) if mid == "LON" else np.zeros(t.size)
         mans.append(Maneuver(m.meta, m.data.with_channels({"de": Channel(de, "rad")})))
     pre = [preprocess(m, ac).data for m in mans]
-    estimate = ("k_alpha", "b_alpha", "k_beta", "b_beta", "b_V", "b_ax", "b_ay", "b_az", "b_p", "b_q", "b_r", "w_n", "w_e")
-    base = dict(input_noise_draws=20, estimate=estimate, time_skew=("alpha_vane",))
+    base = dict(input_noise_draws=20, estimate=ESTIMATE, time_skew=("alpha_vane",))
     ols = calibrate(pre, ac, CompatibilityOptions(**base), block="B1")  # type: ignore[arg-type]
     # this gust is slow (periods 5-10 s), so the slow B-spline part of the instruments' span,
     # meant for the content the wind splines model, is left out here
@@ -148,3 +148,57 @@ def test_instrument_basis_spans_delayed_controls_and_slow_splines() -> None:
         np.testing.assert_allclose(Q @ (Q.T @ x), x, atol=1e-9)
     outside = np.interp(t - 0.25, t, de, left=0.0)  # a delay between the steps is not in the span
     assert np.linalg.norm(Q @ (Q.T @ outside) - outside) > 0.05 * np.linalg.norm(outside)
+
+
+def test_output_instruments_override_the_shared_instruments(fits) -> None:  # type: ignore[no-untyped-def]
+    """Per-output instruments (option output_instruments): the vane's own set replaces the shared
+    one.  The shared set here names a channel the maneuvers do not have (dr), so the fit can only
+    run if alpha_vane takes its instruments from the mapping; it must then be the fit with
+    instruments=("de",) itself, to the solver's precision."""
+    ac, pre, _, iv = fits
+    base = dict(input_noise_draws=20, estimate=ESTIMATE, time_skew=("alpha_vane",), instrument_slow_spacing=None)
+    opt = CompatibilityOptions(**base, instrumented=("alpha_vane",), instruments=("dr",),  # type: ignore[arg-type]
+                               output_instruments={"alpha_vane": ("de",)})
+    assert opt.instruments_of("alpha_vane") == ("de",)
+    cal = calibrate(pre, ac, opt, block="B1")
+    assert cal.success, cal.message
+    np.testing.assert_allclose(cal.values, iv.values, rtol=1e-6, atol=1e-9)
+    # the option survives the calibration record's round trip (JSON lists, not tuples)
+    d = opt.to_dict()
+    assert d["output_instruments"] == {"alpha_vane": ["de"]}
+    assert CompatibilityOptions.from_dict(d) == opt
+
+
+def test_each_instrumented_output_gets_its_own_span() -> None:
+    """Two instrumented outputs with different instruments are projected onto different spans;
+    outputs with the same instruments share one basis (computed once)."""
+    from aerofit.preprocess.compatibility import _prepare
+
+    ac = make_aircraft()
+    t = np.arange(0.0, 20.0, 0.02)
+    m = measure(truth(lon_flight(V0=V0), t, wind=tuple(W0)), ac, ERRORS, np.random.default_rng(1), maneuver_id="M")
+    de = np.where((t > 3.0) & (t < 4.0), 0.05, 0.0)
+    dr = np.where((t > 9.0) & (t < 10.0), 0.04, 0.0)
+    th = preprocess(Maneuver(m.meta, m.data.with_channels({"de": Channel(de, "rad"), "dr": Channel(dr, "rad")})),
+                    ac).data
+    opt = CompatibilityOptions(instrumented=("alpha_vane", "beta_vane", "V"), instruments=("de", "dr"),
+                               output_instruments={"alpha_vane": ("de",)}, instrument_slow_spacing=None)
+    p = _prepare(th, ac, opt, [])
+    assert set(p.instrumented) == {"alpha_vane", "beta_vane", "V"}
+    Qa, Qb = p.instrument_bases["alpha_vane"], p.instrument_bases["beta_vane"]
+    assert p.instrument_bases["V"] is Qb
+    assert Qb.shape[1] > Qa.shape[1]
+    rudder_response = np.interp(t - 0.5, t, dr, left=0.0)  # in beta_vane's span, not in alpha_vane's
+    np.testing.assert_allclose(p.project("beta_vane", rudder_response), rudder_response, atol=1e-9)
+    assert np.linalg.norm(p.project("alpha_vane", rudder_response) - rudder_response) > 0.5 * np.linalg.norm(rudder_response)
+    x = np.random.default_rng(2).standard_normal(t.size)
+    np.testing.assert_array_equal(p.project("phi", x), x)  # not instrumented: untouched
+
+
+def test_output_instruments_are_checked() -> None:
+    with pytest.raises(SchemaError, match="output_instruments names 'beta_vane', which is not in instrumented"):
+        CompatibilityOptions(instrumented=("alpha_vane",), instruments=("de",), output_instruments={"beta_vane": ("dr",)})
+    with pytest.raises(SchemaError, match="instruments for 'beta_vane'"):
+        CompatibilityOptions(instrumented=("alpha_vane", "beta_vane"), output_instruments={"alpha_vane": ("de",)})
+    with pytest.raises(SchemaError, match="output_instruments must map outputs"):
+        CompatibilityOptions.from_dict({"instrumented": ["alpha_vane"], "output_instruments": ["de"]})

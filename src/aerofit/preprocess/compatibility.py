@@ -234,6 +234,16 @@ class CompatibilityOptions:
         content of the residual, below the short-period band, stays in the fit (it is what ties
         the wind splines and the vane biases; without it b_beta came out 5-9 σ off on the
         reference campaign).
+    output_instruments : instruments per instrumented output, overriding *instruments* for the
+        outputs it names, e.g. ``{"alpha_vane": ["de"]}``.  An instrument that drives an output
+        only weakly adds dimensions in which the gust residual and the gust-driven motion still
+        meet: with many weak instruments an instrumental-variable estimate slides back towards
+        the ordinary one (Söderström & Stoica, ch. 8; Bound, Jaeger & Baker 1995).  On the
+        reference campaign the lateral controls' 14 delayed copies left tau_alpha +3 … +25 ms
+        long on all seven blocks (mean +11 ms); with the elevator alone for the alpha vane its
+        errors are −16 … +15 ms, mean +2 ms.  The price: the lateral maneuvers no longer inform
+        k_alpha and b_alpha, whose errors on the flap blocks grew (k_alpha up to 0.07 for a
+        standard error of 0.03; all within 2.3 of theirs).
     """
 
     estimate: tuple[str, ...] = DEFAULT_ESTIMATE
@@ -257,6 +267,7 @@ class CompatibilityOptions:
     wind_scale_length: float | None = None
     instrumented: tuple[str, ...] = ()
     instruments: tuple[str, ...] = ()
+    output_instruments: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
     # about the short-period settling time; of 1-4 s memories and 0.1-0.5 s steps tried on the
     # reference campaign, 1.5 s / 0.25 s gave the smallest k_alpha and tau_alpha errors
     instrument_memory: float = 1.5
@@ -276,9 +287,15 @@ class CompatibilityOptions:
                 raise SchemaError(f"compatibility option {k} must be a positive number, got {v!r}")
         for n in (*self.estimate, *self.fixed, *self.initial):
             parameter_info(n)
-        if self.instrumented and not self.instruments:
-            raise SchemaError("compatibility option instrumented needs instruments (measured control channels, "
-                              "e.g. ['de'])")
+        for o in self.output_instruments:
+            if o not in self.instrumented:
+                raise SchemaError(f"output_instruments names {o!r}, which is not in instrumented "
+                                  f"{list(self.instrumented)}")
+        for o in self.instrumented:
+            if not self.instruments_of(o):
+                raise SchemaError(f"compatibility option instrumented needs instruments for {o!r} (measured "
+                                  "control channels, e.g. instruments = ['de'] or output_instruments = "
+                                  f"{{'{o}': ['de']}})")
         for o in (*(self.outputs or ()), *self.time_skew, *self.instrumented):
             if o not in OUTPUTS:
                 raise SchemaError(f"unknown compatibility output {o!r}{suggest(o, OUTPUTS)}; allowed: {list(OUTPUTS)}")
@@ -286,10 +303,15 @@ class CompatibilityOptions:
             if n not in self.estimate:
                 raise SchemaError(f"per_maneuver parameter {n!r} is not in estimate {list(self.estimate)}")
 
+    def instruments_of(self, output: str) -> tuple[str, ...]:
+        """The instrument channels of an instrumented *output*."""
+        return tuple(self.output_instruments.get(output, self.instruments))
+
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["fixed"] = dict(self.fixed)
         d["initial"] = dict(self.initial)
+        d["output_instruments"] = {o: list(c) for o, c in self.output_instruments.items()}
         return d
 
     @classmethod
@@ -302,6 +324,12 @@ class CompatibilityOptions:
         for k in ("estimate", "per_maneuver", "time_skew", "outputs", "wind_variation", "instrumented", "instruments"):
             if kw.get(k) is not None:
                 kw[k] = tuple(kw[k])
+        if kw.get("output_instruments") is not None:
+            oi = kw["output_instruments"]
+            if not isinstance(oi, Mapping):
+                raise SchemaError("compatibility option output_instruments must map outputs to lists of control "
+                                  f"channels, e.g. {{'alpha_vane': ['de']}}; got {oi!r}")
+            kw["output_instruments"] = {str(o): tuple(c) for o, c in oi.items()}
         return cls(**kw)
 
 
@@ -459,14 +487,19 @@ class _Prepared:
     input_sigma: np.ndarray = field(default_factory=lambda: np.zeros(6))  # noise std of ax ay az p q r
     wind_knots: np.ndarray | None = None  # knot vector of the wind-deviation B-splines (option wind_variation)
     wind_basis: np.ndarray | None = None  # (n, nb) their values at the samples
-    instrumented: tuple[str, ...] = ()  # outputs whose residuals are projected onto the instruments
-    instrument_basis: np.ndarray | None = None  # (n, r) orthonormal basis of the instruments' span
+    # instrumented output -> (n, r) orthonormal basis of its instruments' span
+    instrument_bases: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def instrumented(self) -> tuple[str, ...]:
+        """Outputs whose residuals are projected onto their instruments' span."""
+        return tuple(self.instrument_bases)
 
     def project(self, o: str, x: np.ndarray) -> np.ndarray:
         """*x* (residual or Jacobian rows of output *o*) projected onto the instruments' span
         when *o* is instrumented, else *x* itself."""
-        Q = self.instrument_basis
-        if Q is None or o not in self.instrumented:
+        Q = self.instrument_bases.get(o)
+        if Q is None:
             return x
         return np.asarray(Q @ (Q.T @ x))
 
@@ -518,23 +551,32 @@ def _prepare(data: Maneuver | TimeHistory, aircraft: Aircraft, opt: Compatibilit
 
     u = np.column_stack([acc, omega])
     sig_u = np.array([fourier_smooth(u[:, i], th.dt).noise_std if th.n >= 8 else 0.0 for i in range(6)])
-    instrumented = tuple(o for o in opt.instrumented if o in outs)
-    basis = instrument_basis(th, mid, opt, notes) if instrumented else None
+    by_channels: dict[tuple[str, ...], np.ndarray] = {}  # outputs with the same instruments share a basis
+    bases = {}
+    for o in opt.instrumented:
+        if o in outs:
+            ch = opt.instruments_of(o)
+            if ch not in by_channels:
+                by_channels[ch] = instrument_basis(th, mid, opt, notes, ch)
+            bases[o] = by_channels[ch]
     return _Prepared(mid, np.array(th.t), np.ascontiguousarray(acc), np.ascontiguousarray(omega),
                      offset("alpha_vane", "alpha_vane" in outs), offset("beta_vane", "beta_vane" in outs),
-                     offset("pitot", False), z, sig_u, instrumented=instrumented, instrument_basis=basis)
+                     offset("pitot", False), z, sig_u, instrument_bases=bases)
 
 
-def instrument_basis(th: TimeHistory, mid: str, opt: CompatibilityOptions, notes: list[str]) -> np.ndarray:
-    """Orthonormal basis (n, r) of the span of a constant and each instrument channel delayed by
+def instrument_basis(th: TimeHistory, mid: str, opt: CompatibilityOptions, notes: list[str],
+                     channels: tuple[str, ...] | None = None) -> np.ndarray:
+    """Orthonormal basis (n, r) of the span of a constant and each instrument channel (*channels*,
+    default ``opt.instruments``) delayed by
     0, step, … memory seconds (the first value held before the record starts): the linear
     responses to the controls over that memory; and the slow cubic B-splines of option
     ``instrument_slow_spacing``.  Columns that add less than 1e-8 of the largest singular value
     (a control held still) are left out."""
-    th.require(list(opt.instruments), needed_by="instrumental-variable data compatibility (option instruments)")
+    channels = opt.instruments if channels is None else channels
+    th.require(list(channels), needed_by="instrumental-variable data compatibility (option instruments)")
     lags = np.unique(np.round(np.arange(0.0, opt.instrument_memory + 1e-9, opt.instrument_step) / th.dt).astype(int))
     cols = [np.ones(th.n)]
-    for c in opt.instruments:
+    for c in channels:
         u = np.array(th[c], dtype=float)
         ok = np.isfinite(u)
         if ok.sum() < 2:
@@ -922,10 +964,11 @@ class _Problem:
                 for i, (o, _) in enumerate(self.rows[m]):
                     Bi = B[i * n:(i + 1) * n]
                     cand = lives[i]
-                    if o in p.instrumented and p.instrument_basis is not None:
+                    Q = p.instrument_bases.get(o)
+                    if Q is not None:
                         # projected rows Q Qᵀ G: their product is (QᵀG)ᵀ(QᵀG), through the
                         # instruments' few dimensions instead of the record's samples
-                        H = p.instrument_basis.T @ Bi[:, cand]
+                        H = Q.T @ Bi[:, cand]
                         gm.append((cand, H.T @ H))
                         continue
                     mag = np.abs(Bi[:, cand])
