@@ -263,6 +263,10 @@ DEMO_CALIBRATION: dict[str, Any] = {
     # instrumental variables, the open-loop control inputs being independent of the gust
     "instrumented": ["alpha_vane", "beta_vane"],
     "instruments": ["de", "da", "dr"],
+    # the alpha vane by the elevator alone: the lateral controls drive angle of attack only
+    # weakly, and 14 weak instruments left tau_alpha +3...+25 ms long on all seven blocks (mean
+    # +11 ms, CL_q 82 % low in the equation error); with the elevator, mean +2 ms and CL_q 18 %
+    "output_instruments": {"alpha_vane": ["de"]},
 }
 
 

@@ -37,7 +37,8 @@ def _without_turbulence_treatment(spec: CampaignSpec) -> CampaignSpec:
     triple the calibration's time."""
     import dataclasses
 
-    turbulence = {"wind_variation", "wind_knot_spacing", "wind_variation_sigma", "instrumented", "instruments"}
+    turbulence = {"wind_variation", "wind_knot_spacing", "wind_variation_sigma", "instrumented", "instruments",
+                  "output_instruments"}
     assert spec.calibration is not None and turbulence <= set(spec.calibration)
     return dataclasses.replace(spec, calibration={k: v for k, v in spec.calibration.items() if k not in turbulence})
 

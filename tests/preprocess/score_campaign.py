@@ -14,9 +14,11 @@ scores against the truth folder the pipeline never reads:
   an absolute tolerance;
 * airspeed: the campaign has no airspeed bias but a static-source error ``Δp_s = c_ps·q̄``; it is
   scored through the rms of corrected V − true V;
-* winds (``truth/winds.json``): the delivery records no ground speed or position (no GPS/INS
-  velocity channels), so the horizontal wind is not observable by flight-path reconstruction:
-  only ``V − W`` enters the kinematics.  Reported, not scored;
+* winds (``truth/winds.json``): the delivery records the GPS/INS ground velocity ``vn ve vd``,
+  so with the heading-change turns the block's horizontal wind is observable; each horizontal
+  component of the estimate is scored against the block's wind within ``WIND_TOL`` (issue 5:
+  0.5 m/s).  The truth is the constant block wind; the turbulence's own mean over the block is
+  part of the error;
 * coefficients: Theil F of CX CY CZ CL CD Cl Cm Cn against ``truth/coefficients/<id>.parquet``.
 
 Exit status 0 when every scored criterion passes, else 1.
@@ -39,6 +41,7 @@ ABS_TOL = {"b_ax": 0.02, "b_ay": 0.02, "b_az": 0.02, "b_p": 2e-4, "b_q": 2e-4, "
            "b_alpha": 0.004, "k_beta": 0.03, "b_beta": 0.003, "b_phi": 0.003, "b_theta": 0.003, "b_psi": 0.003,
            "tau_alpha_vane": 0.03, "tau_beta_vane": 0.03, "tau_phi": 0.02, "tau_theta": 0.02, "tau_psi": 0.02}
 V_RMS_TOL = 0.5  # [m/s] corrected airspeed against truth
+WIND_TOL = 0.5  # [m/s] each horizontal wind component against the block's wind
 F_MIN = 95.0
 COEFFICIENTS = ("CX", "CY", "CZ", "CL", "CD", "Cl", "Cm", "Cn")
 ESTIMATE = ("b_ax", "b_ay", "b_az", "b_p", "b_q", "b_r", "k_alpha", "b_alpha", "k_beta", "b_beta", "b_V", "b_phi",
@@ -103,6 +106,11 @@ def score(root: Path, blocks: list[str] | None) -> dict[str, Any]:
             rec["wind_true"] = winds["blocks"][blk]["wind_ned"]
             rec["wind_estimated"] = list(cal.wind)
             rec["wind_note"] = "not observable without ground-velocity channels; held at 0" if "w_n" in cal.held else ""
+            for j, comp in enumerate(("w_n", "w_e")):
+                dw = rec["wind_estimated"][j] - rec["wind_true"][j]
+                if comp in cal.held or abs(dw) > WIND_TOL:
+                    out["failures"].append(f"{blk}: wind {comp} = {rec['wind_estimated'][j]:.3f} m/s, block wind "
+                                           f"{rec['wind_true'][j]:.3f} (error {dw:+.3f}, tolerance {WIND_TOL})")
             for i in ids:
                 th = apply_calibration(pre[i], cal, ac, maneuver_id=i)
                 res = reconstruct(th, ac)
