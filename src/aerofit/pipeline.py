@@ -263,10 +263,14 @@ DEMO_CALIBRATION: dict[str, Any] = {
     # instrumental variables, the open-loop control inputs being independent of the gust
     "instrumented": ["alpha_vane", "beta_vane"],
     "instruments": ["de", "da", "dr"],
-    # the alpha vane by the elevator alone: the lateral controls drive angle of attack only
-    # weakly, and 14 weak instruments left tau_alpha +3...+25 ms long on all seven blocks (mean
-    # +11 ms, CL_q 82 % low in the equation error); with the elevator, mean +2 ms and CL_q 18 %
-    "output_instruments": {"alpha_vane": ["de"]},
+    # each vane by the control that drives it.  The lateral controls drive angle of attack only
+    # weakly, and with many weak instruments an instrumental-variable estimate slides back
+    # towards the ordinary one: with de, da, dr for both vanes tau_alpha came out long on 7/7
+    # blocks of seed 0 (mean +11 ms; CL_q 82 % low in the equation error), 6/7 of seed 1 (+20).
+    # Elevator for alpha, rudder for beta, measured on seeds 0 / 1: tau_alpha mean +2 / +15 ms,
+    # sensor parameters failing the scorer 5 / 2 of 126 (3 / 9 before), well-excited parameters
+    # within 2 sigma total and 5 % 14 / 12 of 15 (12 / 11), flap increments 13 / 14 (13 / 11)
+    "output_instruments": {"alpha_vane": ["de"], "beta_vane": ["dr"]},
 }
 
 

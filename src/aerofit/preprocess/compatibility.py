@@ -240,10 +240,11 @@ class CompatibilityOptions:
         meet: with many weak instruments an instrumental-variable estimate slides back towards
         the ordinary one (Söderström & Stoica, ch. 8; Bound, Jaeger & Baker 1995).  On the
         reference campaign the lateral controls' 14 delayed copies left tau_alpha +3 … +25 ms
-        long on all seven blocks (mean +11 ms); with the elevator alone for the alpha vane its
-        errors are −16 … +15 ms, mean +2 ms.  The price: the lateral maneuvers no longer inform
-        k_alpha and b_alpha, whose errors on the flap blocks grew (k_alpha up to 0.07 for a
-        standard error of 0.03; all within 2.3 of theirs).
+        long on all seven blocks of seed 0 (mean +11 ms); with the elevator alone for the alpha
+        vane its errors are −16 … +15 ms, mean +2 ms (seed 1: +20 → +15 ms, the bias is not
+        all of this kind).  The lateral maneuvers then no longer inform k_alpha and b_alpha:
+        on seed 0 their errors on the flap blocks grew (k_alpha up to 0.07 for a standard error
+        of 0.03), on seed 1 they shrank.
     """
 
     estimate: tuple[str, ...] = DEFAULT_ESTIMATE
