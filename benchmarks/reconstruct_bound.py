@@ -15,7 +15,12 @@ achieve there, on a pipeline database built from a synthetic campaign (``aerofit
 * **oracle bound**: the best linear time-invariant filter of the raw reconstruction, built
   from the *realized* spectra of the truth S and of the raw error N (per FFT bin, gain
   S / (S + N)): residual mean square ``sum S N / (S + N) / n^2``.  It knows the truth, so no
-  smoother working from the data alone can beat it; F is computed with rms(ŷ) ≈ rms(y).
+  filter *of the reconstructed coefficient* working from the data alone can beat it; F is
+  computed with rms(ŷ) ≈ rms(y).  It is not a bound for smoothing each measured channel on
+  its own before the coefficient is formed, which is what the pipeline does (p, q, r and the
+  accelerometers each with their own Wiener weights): where one channel's noise dominates a
+  coefficient's band, that can do better.  The script counts the pairs where it did (stop 18,
+  demo database: 3 of 378, by up to 1.1 points);
   Errors that are biases (calibration) are in N at 0 Hz: filtering cannot remove them, a better
   calibration could;
 * **bound without bias**: the oracle bound after removing the raw error's mean (what a perfect
@@ -92,6 +97,10 @@ def main() -> None:
                   f"{sum(r[4] < F_MIN for r in rs)} ({sum(r[5] < F_MIN for r in rs)} without the bias); median "
                   f"pipeline / bound / without bias {np.median([r[2] for r in rs]):.1f} / "
                   f"{np.median([r[4] for r in rs]):.1f} / {np.median([r[5] for r in rs]):.1f} %")
+    above = [r for r in rows if r[2] > r[4]]
+    if above:
+        print(f"pipeline F above the bound (it filters the channels, not the coefficient): {len(above)} pairs, "
+              f"by up to {max(r[2] - r[4] for r in above):.2f} points")
     print("worst cases (pipeline F, raw F, oracle bound, bound without bias):")
     for mid, k, fp, fr, fo, fb in sorted(below, key=lambda r: r[2])[:12]:
         print(f"  {mid:30s} {k:3s} {fp:5.1f} {fr:6.1f} {fo:6.1f} {fb:6.1f}")
