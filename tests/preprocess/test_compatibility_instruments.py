@@ -202,3 +202,34 @@ def test_output_instruments_are_checked() -> None:
         CompatibilityOptions(instrumented=("alpha_vane", "beta_vane"), output_instruments={"alpha_vane": ("de",)})
     with pytest.raises(SchemaError, match="output_instruments must map outputs"):
         CompatibilityOptions.from_dict({"instrumented": ["alpha_vane"], "output_instruments": ["de"]})
+
+
+def test_weak_instruments_pull_towards_the_ordinary_fit_and_per_output_instruments_avoid_it(fits) -> None:  # type: ignore[no-untyped-def]
+    """Why option output_instruments exists (the demo's vanes, docs/STATUS.md stop 18): channels
+    that do not drive the vane's motion add span in which the gust residual and the gust-driven
+    motion still meet in a finite record, and the instrumental-variable estimate slides towards
+    the ordinary, gust-biased one.  Four irrelevant instruments (random stick-wander channels the
+    analytic flight does not depend on; seed 11) move k_alpha, b_alpha and tau_alpha each towards
+    the ordinary fit (measured: errors -0.008 → +0.015, +0.0007 → -0.0011, +2.2 → +5.2 ms; the
+    ordinary fit +0.040, -0.0030, +5.9 ms); the same data with the vane's own instruments
+    (output_instruments) give the elevator-only fit back."""
+    ac, pre, ols, iv = fits
+    rng = np.random.default_rng(11)
+    n = pre[1].n
+
+    def wander() -> np.ndarray:
+        x = np.cumsum(rng.standard_normal(n)) * 0.001
+        return x - x[0]
+
+    extra = {f"u{i}": Channel(wander(), "rad") for i in range(4)}
+    held = {k: Channel(np.zeros(pre[0].n), "rad") for k in extra}  # the turn: held still
+    data = [pre[0].with_channels(held), pre[1].with_channels(extra)]
+    base = dict(input_noise_draws=20, estimate=ESTIMATE, time_skew=("alpha_vane",), instrument_slow_spacing=None,
+                instrumented=("alpha_vane",), instruments=("de", *extra))
+    weak = calibrate(data, ac, CompatibilityOptions(**base), block="B1")  # type: ignore[arg-type]
+    own = calibrate(data, ac, CompatibilityOptions(**base, output_instruments={"alpha_vane": ("de",)}),  # type: ignore[arg-type]
+                    block="B1")
+    assert weak.success and own.success, (weak.message, own.message)
+    for name in ("k_alpha", "b_alpha", "tau_alpha_vane"):
+        assert abs(weak.value(name) - ols.value(name)) < 0.6 * abs(iv.value(name) - ols.value(name)), name
+    np.testing.assert_allclose(own.values, iv.values, rtol=1e-6, atol=1e-9)
