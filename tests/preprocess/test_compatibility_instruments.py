@@ -233,3 +233,14 @@ def test_weak_instruments_pull_towards_the_ordinary_fit_and_per_output_instrumen
     for name in ("k_alpha", "b_alpha", "tau_alpha_vane"):
         assert abs(weak.value(name) - ols.value(name)) < 0.6 * abs(iv.value(name) - ols.value(name)), name
     np.testing.assert_allclose(own.values, iv.values, rtol=1e-6, atol=1e-9)
+
+
+def test_output_instruments_bad_input_names_the_option(fits) -> None:  # type: ignore[no-untyped-def]
+    """A string where a list belongs is refused (it is not split into letters), and a per-output
+    instrument the data lack is named with the option it came from."""
+    with pytest.raises(SchemaError, match=r"output_instruments\['alpha_vane'\] must be a list.*\['de'\]"):
+        CompatibilityOptions.from_dict({"instrumented": ["alpha_vane"], "output_instruments": {"alpha_vane": "de"}})
+    ac, pre, *_ = fits
+    opt = CompatibilityOptions(instrumented=("alpha_vane",), output_instruments={"alpha_vane": ("dr",)})
+    with pytest.raises(ChannelError, match=r"dr.*output_instruments\['alpha_vane'\]"):
+        calibrate(pre, ac, opt)

@@ -288,7 +288,10 @@ class CompatibilityOptions:
                 raise SchemaError(f"compatibility option {k} must be a positive number, got {v!r}")
         for n in (*self.estimate, *self.fixed, *self.initial):
             parameter_info(n)
-        for o in self.output_instruments:
+        for o, ch in self.output_instruments.items():
+            if isinstance(ch, str):  # tuple("de") would silently become ("d", "e")
+                raise SchemaError(f"output_instruments[{o!r}] must be a list of control channels, e.g. [{ch!r}]; "
+                                  f"got the string {ch!r}")
             if o not in self.instrumented:
                 raise SchemaError(f"output_instruments names {o!r}, which is not in instrumented "
                                   f"{list(self.instrumented)}")
@@ -330,7 +333,7 @@ class CompatibilityOptions:
             if not isinstance(oi, Mapping):
                 raise SchemaError("compatibility option output_instruments must map outputs to lists of control "
                                   f"channels, e.g. {{'alpha_vane': ['de']}}; got {oi!r}")
-            kw["output_instruments"] = {str(o): tuple(c) for o, c in oi.items()}
+            kw["output_instruments"] = {str(o): c if isinstance(c, str) else tuple(c) for o, c in oi.items()}
         return cls(**kw)
 
 
@@ -558,7 +561,7 @@ def _prepare(data: Maneuver | TimeHistory, aircraft: Aircraft, opt: Compatibilit
         if o in outs:
             ch = opt.instruments_of(o)
             if ch not in by_channels:
-                by_channels[ch] = instrument_basis(th, mid, opt, notes, ch)
+                by_channels[ch] = instrument_basis(th, mid, opt, notes, output=o)
             bases[o] = by_channels[ch]
     return _Prepared(mid, np.array(th.t), np.ascontiguousarray(acc), np.ascontiguousarray(omega),
                      offset("alpha_vane", "alpha_vane" in outs), offset("beta_vane", "beta_vane" in outs),
@@ -566,15 +569,16 @@ def _prepare(data: Maneuver | TimeHistory, aircraft: Aircraft, opt: Compatibilit
 
 
 def instrument_basis(th: TimeHistory, mid: str, opt: CompatibilityOptions, notes: list[str],
-                     channels: tuple[str, ...] | None = None) -> np.ndarray:
-    """Orthonormal basis (n, r) of the span of a constant and each instrument channel (*channels*,
-    default ``opt.instruments``) delayed by
+                     output: str | None = None) -> np.ndarray:
+    """Orthonormal basis (n, r) of the span of a constant and each instrument channel (those of
+    *output*, :meth:`CompatibilityOptions.instruments_of`; default ``opt.instruments``) delayed by
     0, step, … memory seconds (the first value held before the record starts): the linear
     responses to the controls over that memory; and the slow cubic B-splines of option
     ``instrument_slow_spacing``.  Columns that add less than 1e-8 of the largest singular value
     (a control held still) are left out."""
-    channels = opt.instruments if channels is None else channels
-    th.require(list(channels), needed_by="instrumental-variable data compatibility (option instruments)")
+    channels = opt.instruments if output is None else opt.instruments_of(output)
+    option = f"output_instruments[{output!r}]" if output in opt.output_instruments else "instruments"
+    th.require(list(channels), needed_by=f"instrumental-variable data compatibility (option {option})")
     lags = np.unique(np.round(np.arange(0.0, opt.instrument_memory + 1e-9, opt.instrument_step) / th.dt).astype(int))
     cols = [np.ones(th.n)]
     for c in channels:
