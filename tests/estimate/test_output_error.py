@@ -248,7 +248,10 @@ def test_sensitivities_come_from_one_batched_call(aircraft, lat_maneuver):
     est = OutputErrorEstimator(["Cn_beta", "Cn_r", "Cn_dr"], LAT_OUT, cost="wls")
     res = est.fit_problem(Counting(), model)
     assert res.success
-    assert max(calls) == 6 and calls.count(6) == len(res.history) + 1  # + the final covariance
+    # + the final covariance's, unless the solver stopped where it took its last Jacobian (then
+    # those sensitivities are reused)
+    final_is_last = np.array_equal(np.asarray(res.history[-1].x), np.asarray(res.increment))
+    assert max(calls) == 6 and calls.count(6) == len(res.history) + (0 if final_is_last else 1)
     assert set(calls) == {1, 6}
     assert sum(calls) == res.n_trajectories
 
@@ -492,3 +495,52 @@ def test_non_converging_fit_is_reported_not_raised(aircraft, lat_maneuver):
     assert res.status == "10" and "iteration" in res.message.lower()
     assert res.cost < res.cost_start and np.all(np.isfinite(res.value))
     assert res.to_dict()["converged"] is False and "NOT CONVERGED" in res.summary()
+
+
+def test_colored_information_equals_the_direct_double_sum():
+    # Analytic identity: the frequency-domain form must equal Σ_i Σ_j A(i)ᵀ R(j-i) A(j) with the
+    # biased correlations R(k) = (1/n) Σ_t e(t) e(t+k)ᵀ, summed directly (O(n²)), for odd and
+    # even n, with missing samples (zeros) in the residuals.
+    from aerofit.estimate.output_error.estimator import colored_information
+
+    rng = np.random.default_rng(3)
+    for n in (37, 64):
+        A = rng.standard_normal((n, 3, 4))
+        e = np.cumsum(rng.standard_normal((n, 3)), axis=0)  # strongly colored
+        e[5:9, 1] = 0.0
+        R = {k: sum(np.outer(e[t], e[t + k]) for t in range(n - k)) / n for k in range(n)}
+        direct = np.zeros((4, 4))
+        for i in range(n):
+            for j in range(n):
+                Rk = R[j - i] if j >= i else R[i - j].T
+                direct += A[i].T @ Rk @ A[j]
+        np.testing.assert_allclose(colored_information(A, e), direct, rtol=1e-10, atol=1e-10 * np.abs(direct).max())
+
+
+def test_gauss_newton_with_r_at_every_iterate_reaches_the_relaxation_optimum(aircraft):
+    # The book's ML Gauss-Newton (R re-estimated at every iterate) and the relaxation (NL2SOL
+    # solves between R updates) minimise the same likelihood: the same optimum (parameters to
+    # 1e-2 σ, det R to 1e-8 relative), within 3σ of the truth, in fewer simulated trajectories.
+    sig = {"beta": 2e-3, "p": 2e-3, "r": 1e-3, "phi": 3e-3, "ay": 0.05}
+    man = make_maneuver(linear_model(), aircraft, LAT_CONTROLS, LAT_OUT, mid="gn", T=16.0, noise=sig, seed=11)
+    start = linear_model({"Cn_beta": 0.13, "Cn_r": -0.10, "Cn_dr": -0.05, "Cl_p": -0.35}, name="ee")
+    est = ["Cn_beta", "Cn_r", "Cn_dr", "Cl_p"]
+    res = {s: fit_output_error(start, [man], aircraft, estimate=est, outputs=LAT_OUT, cost="ml", solver=s)
+           for s in ("nl2sol", "gauss-newton")}
+    gn, rel = res["gauss-newton"], res["nl2sol"]
+    assert gn.success and gn.status == "converged" and gn.solver == "gauss-newton", gn.summary()
+    assert rel.success
+    assert np.max(np.abs(gn.value - rel.value) / rel.std) < 1e-2
+    det = {k: float(np.prod(np.asarray(r.noise_std) ** 2)) for k, r in res.items()}
+    assert abs(det["gauss-newton"] - det["nl2sol"]) / det["nl2sol"] < 1e-8
+    truth = np.array([TRUTH[n][2] for n in est])
+    assert np.all(np.abs((gn.value - truth) / gn.std) < 3.0)
+    np.testing.assert_allclose(gn.std, rel.std, rtol=1e-3)
+    assert gn.n_trajectories < rel.n_trajectories
+    assert gn.iterations <= 10 and len(gn.history) == gn.iterations + 1  # one record per sensitivity run
+    # an iteration limit that stops it early is a non-converged result, said so
+    with pytest.warns(RuntimeWarning, match="did not converge"):
+        short = fit_output_error(start, [man], aircraft, estimate=est, outputs=LAT_OUT, cost="ml",
+                                 solver="gauss-newton", max_iterations=1)
+    assert not short.success and short.status == "max_iterations"
+    assert short.to_dict()["converged"] is False

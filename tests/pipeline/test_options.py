@@ -21,6 +21,7 @@ ROOT = Path(__file__).resolve().parents[2]
     ("reconstruct", 'engine_gyro = "yes"\n', "engine_gyro must be true or false"),
     ("fit-ee", "band_hz = -1\n", "band_hz must be a positive frequency"),
     ("fit-oe", "turbulence_draws = 1\n", "turbulence_draws must be an integer >= 2"),
+    ("fit-oe", "solver = \"newton\"\n", "solver must be one of"),
     ("blend", "band = 0.03\n", "band must map variables to positive widths"),
     ("validate", 'thrust = "model"\n', "thrust must be 'recorded' or 'engine'"),
     ("fit-ee", "base_group = 'x'\n", "unknown key 'base_group'"),

@@ -62,7 +62,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--turbulence-draws", type=int, default=None, metavar="N", help="gust histories per maneuver (16)")
     p.add_argument("--calibrated-wind", action="store_true",
                    help="fly each maneuver in its wind_n/e/d channels (what calibrate writes)")
-    p.add_argument("--solver", choices=("nl2sol", "trf", "lm"), default="nl2sol")
+    p.add_argument("--solver", choices=("nl2sol", "gauss-newton", "trf", "lm"), default=None,
+                   help="nl2sol (default): adaptive trust-region solver, the ML noise covariance R "
+                        "re-estimated between solves; gauss-newton: R re-estimated at every iterate, "
+                        "the book's method, the same optimum in fewer simulations; trf, lm: SciPy")
     p.add_argument("--max-iterations", type=int, default=50)
     p.add_argument("--aircraft", metavar="NAME", help="stored aircraft (default: from the maneuvers)")
     p.add_argument("--revision", default="latest", help="time-history revision (default latest)")
@@ -156,7 +159,7 @@ def cmd_fit_oe(args: argparse.Namespace) -> int:
             raise EstimationError(f"--noise {item!r}: expected OUTPUT=SIGMA (SI units)")
     est = OutputErrorEstimator(estimate, outputs, cost=args.cost, noise_std=noise or None,
                                initial_states=_list(args.initial_states), output_biases=_list(args.output_biases),
-                               solver=args.solver, max_iterations=args.max_iterations)
+                               solver=args.solver or "nl2sol", max_iterations=args.max_iterations)
     sim_options = {"trim": args.trim, "controls": args.controls, "thrust": args.thrust,
                    "measured_states": _list(args.measured_states), "hold_states": _list(args.hold_states),
                    "calibrated_wind": bool(args.calibrated_wind)}
@@ -276,6 +279,8 @@ def _campaign_fit(args: argparse.Namespace) -> int:
         kw["uncertainty"] = list(_list(args.uncertainty))
     if args.turbulence_draws is not None:
         kw["turbulence_draws"] = args.turbulence_draws
+    if args.solver is not None:
+        kw["solver"] = args.solver
     merged = options_from(args, "fit-oe", kw)
     options = OutputErrorStageOptions.from_dict(merged)
     return run_campaign_stage(args, "output_error", lambda ws, engine: runner.run(ws, engine, options), merged)

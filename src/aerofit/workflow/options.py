@@ -120,6 +120,10 @@ class EquationErrorStageOptions:
                 "uncertainty": list(self.uncertainty), "band_hz": self.band_hz}
 
 
+#: Solvers of the output-error stage and of ``aerofit fit-oe --solver``.
+OE_SOLVERS: tuple[str, ...] = ("nl2sol", "gauss-newton", "trf", "lm")
+
+
 @dataclass(frozen=True)
 class OutputErrorStageOptions:
     """The output-error stage (``[output_error]``): per-maneuver corrections, averaged per Mach.
@@ -132,6 +136,9 @@ class OutputErrorStageOptions:
         sensor calibration's covariance), ``"turbulence"`` (gusts the fit does not model,
         simulated, ``turbulence_draws`` histories per maneuver).
     turbulence_draws : gust histories simulated per maneuver for ``"turbulence"`` (at least 2).
+    solver : ``"nl2sol"`` (adaptive trust-region solver, the ML noise covariance re-estimated
+        between solves) or ``"gauss-newton"`` (the noise covariance re-estimated at every
+        iterate: the same optimum in fewer simulations).
     """
 
     estimate: tuple[str, ...] = ("Cn_beta", "Cn_rs", "Cn_dr")
@@ -139,6 +146,7 @@ class OutputErrorStageOptions:
     maneuver_types: tuple[str, ...] = ("rudder_doublet", "rudder_3211")
     uncertainty: tuple[str, ...] = ()
     turbulence_draws: int = 16
+    solver: str = "nl2sol"
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], origin: str = "options") -> OutputErrorStageOptions:
@@ -157,16 +165,20 @@ class OutputErrorStageOptions:
         draws = d.get("turbulence_draws", default.turbulence_draws)
         if not isinstance(draws, int) or isinstance(draws, bool) or draws < 2:
             raise SchemaError(f"{where} turbulence_draws must be an integer >= 2, got {draws!r}")
+        solver = d.get("solver", default.solver)
+        if solver not in OE_SOLVERS:
+            raise SchemaError(f"{where} solver must be one of {list(OE_SOLVERS)}, got {solver!r}")
         return cls(estimate=_str_tuple(d.get("estimate", list(default.estimate)), "estimate", where),
                    outputs=_str_tuple(d.get("outputs", list(default.outputs)), "outputs", where),
                    maneuver_types=_str_tuple(d.get("maneuver_types", list(default.maneuver_types)),
                                              "maneuver_types", where),
-                   uncertainty=_str_tuple(list(unc), "uncertainty", where), turbulence_draws=draws)
+                   uncertainty=_str_tuple(list(unc), "uncertainty", where), turbulence_draws=draws,
+                   solver=solver)
 
     def to_dict(self) -> dict[str, Any]:
         return {"estimate": list(self.estimate), "outputs": list(self.outputs),
                 "maneuver_types": list(self.maneuver_types), "uncertainty": list(self.uncertainty),
-                "turbulence_draws": self.turbulence_draws}
+                "turbulence_draws": self.turbulence_draws, "solver": self.solver}
 
 
 @dataclass(frozen=True)

@@ -701,9 +701,14 @@ class OutputErrorEstimator:
         Outputs that get a per-maneuver constant bias (True: all outputs).
     sensitivity : {"central", "forward"}
         Finite-difference scheme of the batched sensitivity runs.
-    solver : {"nl2sol", "trf", "lm"}
+    solver : {"nl2sol", "gauss-newton", "trf", "lm"}
         ``"nl2sol"``: the project's adaptive solver (estimate/nls.py) when available, else
-        SciPy's trust-region reflective; ``"trf"``, ``"lm"``: SciPy.
+        SciPy's trust-region reflective; ``"trf"``, ``"lm"``: SciPy.  ``"gauss-newton"``: the
+        modified Newton-Raphson of the output-error literature (Maine & Iliff; Jategaonkar §4.5),
+        with the ML noise covariance re-estimated at every iterate instead of between solves,
+        so a well-posed problem converges in the handful of iterations the book's method needs
+        (see :meth:`_Fit.run_gauss_newton`); ``max_iterations`` bounds its iterations, ``xtol``
+        is its step criterion in standard errors (default 1e-3).
     noise_per_maneuver : bool
         ML: one R per maneuver instead of one shared by all maneuvers.
     max_iterations : int
@@ -746,8 +751,8 @@ class OutputErrorEstimator:
             raise EstimationError(f"cost must be 'ml' or 'wls', got {cost!r}")
         if sensitivity not in _REL_STEP:
             raise EstimationError(f"sensitivity must be 'central' or 'forward', got {sensitivity!r}")
-        if solver not in ("nl2sol", "auto", "trf", "lm", "dogbox"):
-            raise EstimationError(f"solver must be 'nl2sol', 'trf' or 'lm', got {solver!r}")
+        if solver not in ("nl2sol", "auto", "gauss-newton", "trf", "lm", "dogbox"):
+            raise EstimationError(f"solver must be 'nl2sol', 'gauss-newton', 'trf' or 'lm', got {solver!r}")
         outputs = tuple(outputs)
         if not outputs:
             raise EstimationError("outputs: give at least one measured output to fit")
@@ -971,6 +976,7 @@ class _Fit:
         self.history: list[OEIteration] = []
         self.solver_history: list[tuple[int, tuple[Any, ...]]] = []
         self._cache: dict[bytes, list[np.ndarray] | None] = {}
+        self._sens: tuple[bytes, list[np.ndarray]] | None = None  # the last point's sensitivities
         self._outer = 0
         self._iter = 0
         self.sqrt_w = np.ones((self.M, self.ny))
@@ -1059,6 +1065,9 @@ class _Fit:
 
     def sensitivities(self, z: np.ndarray, phase: str = "sensitivity") -> list[np.ndarray]:
         """dŷ/dz per maneuver, shape (n_m, n_y, nz): every perturbation in ONE batched simulation call."""
+        key = z.tobytes()
+        if self._sens is not None and self._sens[0] == key:
+            return self._sens[1]
         raw = self.raw_at(z, phase)
         if raw is None:
             raise _Abort("diverged", "the simulation diverged where sensitivities were needed")
@@ -1125,6 +1134,7 @@ class _Fit:
         for m in range(self.M):
             for b, o in enumerate(self.b_idx):
                 S[m][:, o, self.pa + m * self.nper + self.ns + b] = 1.0
+        self._sens = (key, S)
         return S
 
     def jacobian(self, z: np.ndarray) -> np.ndarray:
@@ -1185,6 +1195,8 @@ class _Fit:
         var_used = var.copy()
         self.sqrt_w = 1.0 / np.sqrt(var)
         cost_start = self.ml_cost(start, var) if est.cost == "ml" else self.wls_cost(start)
+        if est.solver == "gauss-newton":
+            return self.run_gauss_newton(z, lower, upper, start, var, cost_start, t_start)
         status, message, success, solver_name = "", "", False, est.solver
         nit = 0
         passes = est.ml_passes if est.cost == "ml" else 1
@@ -1225,6 +1237,100 @@ class _Fit:
                 success, status = False, "ml_not_converged"
                 message = f"the noise covariance still changed after {passes} ML passes ({message})"
         return self._result(z, start, var_used, success, status, message, nit, solver_name, t_start, cost_start)
+
+    def run_gauss_newton(self, z: np.ndarray, lower: np.ndarray, upper: np.ndarray, start: list[np.ndarray],
+                         var0: np.ndarray, cost_start: float, t_start: float) -> OutputErrorResult:
+        """The modified Newton-Raphson (Gauss-Newton) method of the output-error literature.
+
+        At every iterate: R = the residuals' mean square per output (ML; outputs with a given
+        ``noise_std`` keep it, and WLS keeps its fixed weights), the information matrix
+        M = Σ Sᵀ R⁻¹ S and gradient g = Σ Sᵀ R⁻¹ v from one batched sensitivity run, the step
+        M⁻¹ g, halved (up to 10 times) until the ML cost ½ Σ vᵀR⁻¹v + ½ N ln|R| with R
+        re-estimated at the trial point decreases; bounds are applied by clipping the trial
+        point.  Converged when the accepted step is below ``xtol`` (default 1e-3) standard
+        errors in every unknown, the standard errors taken from M⁻¹.  Why R at every iterate:
+        the relaxation of :meth:`run` re-solves the whole least-squares problem per R, and
+        where model error dominates a channel R converges linearly over many passes; updating
+        R inside the iteration is the book's method and needs the iterations Gauss-Newton
+        needs (Jategaonkar, *Flight Vehicle System Identification*, §4.5, §4.7).
+        """
+        est = self.est
+        ml = est.cost == "ml"
+        given = np.array([o in est.noise_std for o in est.outputs])
+        xtol = 1e-3 if est.xtol is None else float(est.xtol)
+
+        def var_at(yh: list[np.ndarray]) -> np.ndarray:
+            if not ml:
+                return var0
+            v = self.noise_var(yh)
+            v[:, given] = var0[:, given]
+            return v
+
+        def cost_of(yh: list[np.ndarray], v: np.ndarray) -> float:
+            return self.ml_cost(yh, v) if ml else 0.5 * float(
+                sum(np.sum(e ** 2 / v[m]) for m, e in enumerate(self.errors(yh))))
+
+        yh = start
+        v = var_at(yh)
+        cost = cost_of(yh, v)
+        success, status, message = False, "max_iterations", ""
+        nit = 0
+        for it in range(est.max_iterations):
+            self._outer, self._iter = 0, it
+            self.sqrt_w = 1.0 / np.sqrt(v)
+            try:
+                S = self.sensitivities(z)
+            except _Abort as exc:
+                return self._result(z, start, v, False, exc.status, exc.message, nit, "gauss-newton", t_start,
+                                    cost_start)
+            H = np.zeros((self.nz, self.nz))
+            g = np.zeros(self.nz)
+            for m, e in enumerate(self.errors(yh)):
+                Sm = S[m] * self.valid[m][:, :, None]
+                A = Sm * (1.0 / v[m])[None, :, None]
+                H += np.einsum("noi,noj->ij", Sm, A)
+                g += np.einsum("noi,no->i", A, e)
+            rec = OEIteration(0, it, cost, _ro(z), _ro(self.noise_std_now()), self.nfev)
+            self.history.append(rec)
+            if est.callback is not None:
+                est.callback(rec)
+            d = np.sqrt(np.clip(np.diag(H), 1e-300, None))
+            Hs = H / np.outer(d, d)
+            step = np.linalg.lstsq(Hs, g / d, rcond=1e-12)[0] / d
+            sig = np.sqrt(np.clip(np.diag(np.linalg.pinv(Hs, hermitian=True)), 1e-300, None)) / d
+            full = float(np.max(np.abs(step) / sig)) if self.nz else 0.0
+            if full < xtol:
+                # converged here: the point's sensitivities are the covariance's (no re-run)
+                success, status = True, "converged"
+                message = (f"converged after {nit} Gauss-Newton iteration(s): the next step is {full:.2g} σ "
+                           f"(xtol {xtol:g})" + ("; R re-estimated at every iterate" if ml else ""))
+                break
+            lam, accepted = 1.0, False
+            for _ in range(11):
+                zt = np.clip(z + lam * step, lower, upper)
+                raw = self.raw_at(zt, "iteration")
+                if raw is not None:
+                    yt = self.with_bias(raw, zt)
+                    vt = var_at(yt)
+                    ct = cost_of(yt, vt)
+                    if ct <= cost:
+                        accepted = True
+                        break
+                lam *= 0.5
+            if not accepted:
+                status = "line_search_failed"
+                message = f"no cost decrease along the Gauss-Newton step ({full:.2g} σ) after 10 halvings"
+                break
+            z, yh, v, cost = zt, yt, vt, ct
+            nit += 1
+            if np.all(v <= self.var_floor * (1 + 1e-9)):
+                success, status = True, "converged"
+                message = f"the residuals vanish (noise-free data) after {nit} iteration(s)"
+                break
+        else:
+            message = f"not converged after {est.max_iterations} Gauss-Newton iterations"
+        self.sqrt_w = 1.0 / np.sqrt(v)
+        return self._result(z, start, v, success, status, message, nit, "gauss-newton", t_start, cost_start)
 
     def _best_point(self, z: np.ndarray) -> np.ndarray:
         return np.array(self.history[-1].x) if self.history else z
@@ -1300,9 +1406,6 @@ class _Fit:
         W = R̂⁻¹); colored: H⁻¹ [Σ_i Σ_j S(i)ᵀ W R_vv(i-j) W S(j)] H⁻¹ with the biased sample
         auto- and cross-correlations R_vv(k) = (1/N) Σ_t v(t) v(t+k)ᵀ of each maneuver's residuals.
         """
-        from scipy.linalg import matmul_toeplitz
-        from scipy.signal import correlate
-
         nz = self.nz
         H = np.zeros((nz, nz))
         G = np.zeros((nz, nz))
@@ -1312,24 +1415,37 @@ class _Fit:
             A = Sm * (1.0 / var_w[m])[None, :, None]  # W S
             H += np.einsum("noi,noj->ij", Sm, A)
             G += np.einsum("noi,o,noj->ij", A, var[m], A)
-            if not self.est.colored_residuals:
-                continue
-            e = es[m]
-            n = e.shape[0]
-            for o1 in range(self.ny):
-                if not A[:, o1].any():
-                    continue
-                for o2 in range(self.ny):
-                    if not A[:, o2].any():
-                        continue
-                    cc = correlate(e[:, o2], e[:, o1], mode="full", method="auto") / n  # R12(k) at index k + n - 1
-                    col = cc[n - 1::-1]  # T[i, 0] = R12(-i)
-                    row = cc[n - 1:]  # T[0, j] = R12(j)
-                    C += A[:, o1].T @ matmul_toeplitz((col, row), A[:, o2])
+            if self.est.colored_residuals:
+                C += colored_information(A, es[m])
         Hi = _inv_psd(H)
         cov = Hi @ G @ Hi
         cov_c = Hi @ C @ Hi if self.est.colored_residuals else cov
         return 0.5 * (cov + cov.T), 0.5 * (cov_c + cov_c.T)
+
+
+def colored_information(A: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """Σ_i Σ_j A(i)ᵀ R_vv(j-i) A(j) with the biased sample correlations of the residuals *e*.
+
+    *A* (n, n_y, n_z) are the weighted sensitivities W S of one maneuver, *e* (n, n_y) its
+    residuals (zero where missing), R_vv(k) = (1/n) Σ_t e(t) e(t+k)ᵀ.  Computed in the
+    frequency domain, exactly: zero-padded to L ≥ 2n - 1 samples, the DFT of the biased
+    correlation sequence is the periodogram Ê Êᴴ / n, and the double sum is
+    (1/(nL)) Σ_f b(f) b(f)ᴴ with b(f) = Σ_o Â_o(f) conj(Ê_o(f)).  O(n log n · n_y n_z) instead
+    of the n² of a Toeplitz product per output pair.
+    """
+    from scipy.fft import next_fast_len, rfft
+
+    n = e.shape[0]
+    L = next_fast_len(2 * n - 1, real=True)
+    Af = rfft(A, n=L, axis=0)  # (F, n_y, n_z)
+    Ef = rfft(e, n=L, axis=0)  # (F, n_y)
+    b = np.einsum("foi,fo->fi", Af, np.conj(Ef))  # (F, n_z)
+    w = np.full(b.shape[0], 2.0)  # rfft: every interior frequency stands for itself and its mirror
+    w[0] = 1.0
+    if L % 2 == 0:
+        w[-1] = 1.0
+    C = np.einsum("f,fi,fj->ij", w, b, np.conj(b)).real / (n * L)
+    return 0.5 * (C + C.T)
 
 
 def _inv_psd(H: np.ndarray) -> np.ndarray:

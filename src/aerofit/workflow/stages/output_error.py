@@ -52,11 +52,12 @@ def run(ws: Workspace, engine: Engine, options: OutputErrorStageOptions) -> Stag
     unc = list(options.uncertainty)
     fp = fingerprint("output_error", ws.data_state(ids, RECONSTRUCTED), ws.model_hash(ee_name),
                      list(options.estimate), list(options.outputs), sim_options,
-                     *([unc, options.turbulence_draws] if unc else []))
+                     *([unc, options.turbulence_draws] if unc else []),
+                     *([options.solver] if options.solver != "nl2sol" else []))
 
     def body(run_id: str) -> dict[str, Any]:
         ee = ws.stored_model(ee_name)
-        est = OutputErrorEstimator(list(options.estimate), list(options.outputs))
+        est = OutputErrorEstimator(list(options.estimate), list(options.outputs), solver=options.solver)
         items = [(i, ws.revision(i, RECONSTRUCTED).rev) for i in ids]
         results = ws.map(engine, output_error_stored, items, ids, "output error",
                          (ws.db_path, run_id, engine.share(ee), ws.on_workers(engine, "aircraft", ws.aircraft), est,
