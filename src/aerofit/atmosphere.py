@@ -10,6 +10,7 @@ U.S. Standard Atmosphere, 1976, NOAA/NASA/USAF, Table 4 (layer base values).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -95,6 +96,26 @@ def pressure_altitude(p_static: np.ndarray | float) -> np.ndarray:
         )
     h_iso = _H_BASE[i] - R_AIR * tb / G0 * np.log(p / pb)
     return np.where(iso, h_iso, h_grad)
+
+
+def density_altitude(rho: float, delta_T: float = 0.0) -> float:
+    """The geopotential altitude [m] where :func:`isa` (with *delta_T*) has density *rho* [kg/m^3].
+
+    Density falls monotonically with altitude, so the root is unique; outside the table
+    (-5 km to 86 km) it is an error naming the density.
+    """
+    from scipy.optimize import brentq
+
+    rho = float(rho)
+    lo, hi = -5000.0, 86000.0
+
+    def f(h: float) -> float:
+        return float(isa(h, delta_T).density) - rho
+
+    if not (math.isfinite(rho) and rho > 0.0) or f(lo) < 0.0 or f(hi) > 0.0:
+        raise ValueError(f"air density {rho!r} kg/m^3 is outside the ISA table "
+                         f"({float(isa(hi, delta_T).density):.3g} to {float(isa(lo, delta_T).density):.4g})")
+    return float(brentq(f, lo, hi, xtol=1e-9, rtol=1e-14))
 
 
 def mach_from_pressures(p_static: np.ndarray, p_total: np.ndarray) -> np.ndarray:

@@ -176,3 +176,31 @@ def test_fit_oe_that_does_not_converge_exits_1_and_says_so(db):
                  "-e", "Cn_r", "--no-save", "--json", str(out)]) == 0
     res = json.loads(out.read_text())
     assert (res["converged"], res["status"], res["message"]) == (True, "converged", "every fit converged")
+
+
+def test_fit_oe_at_a_constant_density_by_gauss_newton(db, capsys):
+    # Known answer: the fixture's maneuver was flown at 3000 m (h free); at the constant ISA
+    # density of 3000 m the fit sees the density change of the few metres the lateral doublet
+    # moves h only, so the truth (Cn_beta 0.10, Cn_r -0.15) comes back to well within 1e-3.
+    from aerofit.atmosphere import isa
+
+    rho = float(isa(3000.0).density)
+    out = db / "density.json"
+    rc = main(["--db", str(db / "db"), "-q", "fit-oe", str(db / "ee.toml"), "--maneuver", "lat125", "-e", "Cn_beta",
+               "-e", "Cn_r", "--density", repr(rho), "--solver", "gauss-newton", "--no-save", "--json", str(out)])
+    assert rc == 0
+    (r,) = json.loads(out.read_text())["results"]
+    assert r["converged"] is True and r["solver"] == "gauss-newton"
+    assert r["parameters"]["Cn_beta"]["value"] == pytest.approx(0.10, rel=1e-3)
+    assert r["parameters"]["Cn_r"]["value"] == pytest.approx(-0.15, rel=1e-3)
+    with Database.open(db / "db") as d:
+        run = d.runs()[-1]
+        assert run.settings["density"] == rho and run.settings["solver"] == "gauss-newton"
+    # given initial states belong to an untrimmed run; a malformed one names the flag
+    capsys.readouterr()
+    base = ["--db", str(db / "db"), "-q", "fit-oe", str(db / "ee.toml"), "--maneuver", "lat125", "-e", "Cn_beta",
+            "--no-save"]
+    assert main([*base, "--initial", "V=125"]) == 1
+    assert "use trim='none'" in capsys.readouterr().err
+    assert main([*base, "--trim", "none", "--initial", "V=fast"]) == 1
+    assert "--initial 'V=fast': expected STATE=VALUE" in capsys.readouterr().err

@@ -544,3 +544,70 @@ def test_gauss_newton_with_r_at_every_iterate_reaches_the_relaxation_optimum(air
                                  solver="gauss-newton", max_iterations=1)
     assert not short.success and short.status == "max_iterations"
     assert short.to_dict()["converged"] is False
+
+
+def test_constant_density_flies_at_the_density_altitude_without_an_altitude_channel(aircraft):
+    # Analytic: with density ρ given, the simulated q̄ is ½ρV² at every sample (the altitude held
+    # at the ISA density altitude), the record needs no altitude channel, and the fit of a record
+    # flown at that density recovers the truth; the same record fitted through the ISA of its
+    # (integrated) altitude is biased where thrust climbs the aircraft.
+    from aerofit.atmosphere import density_altitude, isa
+    from aerofit.estimate.output_error._sim import AerofitSimProblem
+
+    rho = 0.7927
+    h_rho = density_altitude(rho)
+    assert abs(float(isa(h_rho).density) - rho) < 1e-12
+    thrust = lambda t: 9000.0 + 6000.0 * (t > 2.0)  # noqa: E731  (climbs: density falls under ISA)
+    man = make_maneuver(linear_model(), aircraft, LON_CONTROLS, LON_OUT + ["V"], mid="rho", T=12.0, h=h_rho,
+                        thrust=thrust)
+    prob_free = AerofitSimProblem(linear_model(), [man], aircraft, outputs=["h", "V"])
+    climb = np.ptp(prob_free.simulate(prob_free.theta0[None, :], np.array([0]), None).outputs[0][:, 0])
+    assert climb > 10.0
+    no_h = Maneuver(man.meta, TimeHistory(man.data.t, {k: man.data[k] for k in man.data.channels if k != "h"}, name="rho"))
+    with_qbar = Maneuver(man.meta, no_h.data.with_channels({"qbar": np.zeros(no_h.data.n)}))
+    prob = AerofitSimProblem(linear_model(), [with_qbar], aircraft, outputs=["qbar", "V", "h"], density=rho,
+                             hold_states=("h",))
+    out = prob.simulate(prob.theta0[None, :], np.array([0]), None).outputs[0]
+    np.testing.assert_allclose(out[:, 0], 0.5 * rho * out[:, 1] ** 2, rtol=1e-12)
+    np.testing.assert_allclose(out[:, 2], h_rho, atol=1e-9)
+    # a record flown at constant density: the truth, where the ISA fit is off
+    prob_rec = AerofitSimProblem(linear_model(), [no_h], aircraft, outputs=LON_OUT, density=rho)
+    rec = prob_rec.simulate(prob_rec.theta0[None, :], np.array([0]), None).outputs[0]
+    data = no_h.data.with_channels({o: rec[:, j] for j, o in enumerate(LON_OUT)})
+    const = Maneuver(man.meta, data.with_channels({"h": np.full(data.n, h_rho)}))
+    start = linear_model({"Cm_alpha": -0.6, "Cm_q": -9.0, "Cm_de": -1.0}, name="ee")
+    est = ["Cm_alpha", "Cm_q", "Cm_de"]
+    res = fit_output_error(start, [Maneuver(man.meta, data)], aircraft, estimate=est, outputs=LON_OUT, cost="wls",
+                           sim_options={"density": rho})
+    assert res.success, res.summary()
+    np.testing.assert_allclose(res.value, [-0.8, -12.0, -1.2], rtol=1e-6)
+    isa_fit = fit_output_error(start, [const], aircraft, estimate=est, outputs=LON_OUT, cost="wls")
+    # off by ~5e-4 relative (the 17 m climb changes the ISA density by 0.2 %): 100x the tolerance above
+    assert np.max(np.abs(isa_fit.value / np.array([-0.8, -12.0, -1.2]) - 1)) > 1e-4
+    with pytest.raises(Exception, match="density must be a positive number"):
+        AerofitSimProblem(linear_model(), [no_h], aircraft, outputs=["q"], density=-1.0)
+
+
+def test_given_initial_states_start_an_untrimmed_run(aircraft):
+    # Analytic: the simulated outputs at t0 are the given initial states, not the record's
+    # first sample (here corrupted by a 0.01 rad spike on α, which the measured start copies).
+    from aerofit.estimate.output_error._sim import AerofitSimProblem
+
+    man = make_maneuver(linear_model(), aircraft, LON_CONTROLS, ["V", "alpha", "q", "theta", "h"], mid="x0",
+                        T=10.0)
+    true0 = {k: float(man.data[k][0]) for k in ("V", "alpha", "theta", "q", "h")}
+    spiked = man.data.with_channels({"alpha": np.r_[man.data["alpha"][0] + 0.01, man.data["alpha"][1:]]})
+    bad = Maneuver(man.meta, spiked)
+    given = dict(true0)
+    prob = AerofitSimProblem(linear_model(), [bad], aircraft, outputs=["V", "alpha", "theta", "q"], trim="none",
+                             initial_values=given)
+    out = prob.simulate(prob.theta0[None, :], np.array([0]), None).outputs[0]
+    np.testing.assert_allclose(out[0], [true0["V"], true0["alpha"], true0["theta"], true0["q"]], rtol=0, atol=1e-12)
+    prob_meas = AerofitSimProblem(linear_model(), [bad], aircraft, outputs=["alpha"], trim="none")
+    assert abs(prob_meas.simulate(prob_meas.theta0[None, :], np.array([0]), None).outputs[0][0, 0] - true0["alpha"]) > 9e-3
+    # per maneuver, and bad names refused
+    AerofitSimProblem(linear_model(), [bad], aircraft, outputs=["q"], trim="none", initial_values={"x0": given})
+    with pytest.raises(Exception, match="not an initial state"):
+        AerofitSimProblem(linear_model(), [bad], aircraft, outputs=["q"], trim="none", initial_values={"gamma": 0.0})
+    with pytest.raises(Exception, match="use trim='none'"):
+        AerofitSimProblem(linear_model(), [bad], aircraft, outputs=["q"], initial_values=given)

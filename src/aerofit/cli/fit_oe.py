@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -53,6 +54,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--hold-states", metavar="LIST", default="",
                    help="states held at their initial values, of V,alpha,beta,phi,theta,psi,p,q,r,h (h: the "
                         "atmosphere of the initial altitude throughout)")
+    p.add_argument("--density", type=float, metavar="RHO",
+                   help="a constant air density [kg/m^3] instead of the ISA density of the integrated altitude: "
+                        "the maneuver is flown at the ISA density altitude of RHO, held (no altitude channel needed)")
+    p.add_argument("--initial", metavar="STATE=VALUE,...", default="",
+                   help="given initial states with --trim none, SI units (e.g. V=120,alpha=0.052,theta=0.052,q=0); "
+                        "the states not given start at the first recorded sample")
     p.add_argument("--trim", choices=("longitudinal", "general", "none"), default="longitudinal")
     p.add_argument("--controls", choices=("about_trim", "recorded"), default="about_trim")
     p.add_argument("--thrust", choices=("recorded", "engine", "none"), default="recorded")
@@ -148,21 +155,17 @@ def cmd_fit_oe(args: argparse.Namespace) -> int:
         raise EstimationError("--options holds the campaign section [output_error]: use it with --campaign NAME")
     outputs = _list(args.outputs) if args.outputs else _DEFAULT_OUTPUTS[args.axis]
     estimate = parse_estimate(args.estimate, args.bound)
-    noise: dict[str, float] = {}
-    for item in args.noise:
-        o, sep, v = item.partition("=")
-        try:
-            noise[o.strip()] = float(v)
-        except ValueError:
-            raise EstimationError(f"--noise {item!r}: expected OUTPUT=SIGMA (SI units)") from None
-        if not sep:
-            raise EstimationError(f"--noise {item!r}: expected OUTPUT=SIGMA (SI units)")
+    noise = _assignments(args.noise, "--noise", "OUTPUT=SIGMA")
     est = OutputErrorEstimator(estimate, outputs, cost=args.cost, noise_std=noise or None,
                                initial_states=_list(args.initial_states), output_biases=_list(args.output_biases),
                                solver=args.solver or "nl2sol", max_iterations=args.max_iterations)
     sim_options = {"trim": args.trim, "controls": args.controls, "thrust": args.thrust,
                    "measured_states": _list(args.measured_states), "hold_states": _list(args.hold_states),
                    "calibrated_wind": bool(args.calibrated_wind)}
+    if args.density is not None:
+        sim_options["density"] = args.density
+    if args.initial:
+        sim_options["initial_values"] = _assignments(_list(args.initial), "--initial", "STATE=VALUE")
     uncertainty = _list(args.uncertainty)
     if uncertainty and not args.each:
         raise EstimationError("--uncertainty works maneuver by maneuver: add --each")
@@ -260,6 +263,20 @@ def _plots(out: Path, results: list[Any], avg: Any) -> None:
         avg.plot().savefig(out / "oe_mach_average.png", dpi=110)
 
 
+def _assignments(items: Sequence[str], flag: str, form: str) -> dict[str, float]:
+    """``["V=120", "alpha=0.05"]`` -> {"V": 120.0, "alpha": 0.05}; a malformed item names *flag*."""
+    out: dict[str, float] = {}
+    for item in items:
+        k, sep, v = item.partition("=")
+        try:
+            out[k.strip()] = float(v)
+        except ValueError:
+            sep = ""
+        if not sep:
+            raise EstimationError(f"{flag} {item!r}: expected {form} (SI units)")
+    return out
+
+
 def _campaign_fit(args: argparse.Namespace) -> int:
     """``fit-oe --campaign NAME [--options FILE]``: the output-error stage of ``aerofit run`` on ``NAME-ee``."""
     from ..workflow.options import OutputErrorStageOptions
@@ -269,7 +286,8 @@ def _campaign_fit(args: argparse.Namespace) -> int:
         raise EstimationError(f"--campaign {args.campaign} corrects the stored model {args.campaign}-ee: "
                               f"drop MODEL ({args.model})")
     refuse_selection(args, "maneuver", "group", "bound", "each", "noise", "initial_states", "output_biases",
-                     "measured_states", "hold_states", "calibrated_wind", "aircraft", "save", "no_save", "plot")
+                     "measured_states", "hold_states", "calibrated_wind", "aircraft", "save", "no_save", "plot",
+                     "density", "initial")
     kw: dict[str, Any] = {}
     if args.estimate:
         kw["estimate"] = list(args.estimate)

@@ -96,6 +96,17 @@ class AerofitSimProblem:
         Drive the simulation with the maneuver's ``gust_u gust_v gust_w`` channels [m/s, body
         axes] (known only for simulated data, e.g. a campaign's truth; for checking the method
         without turbulence as an error source).
+    density : float, optional
+        A constant air density [kg/m^3] instead of the ISA density of the integrated altitude
+        (the textbook set-up of a short record).  The maneuver is flown at the ISA density
+        altitude of *density* (with the maneuver's ``delta_T``), held there: the speed of sound,
+        so Mach, is that altitude's, and the simulated ``h`` is that altitude.  No altitude
+        channel is needed.
+    initial_values : mapping, optional
+        Given initial states (``trim="none"``): ``{"V": 120.0, "alpha": 0.05, ...}`` for every
+        maneuver, or ``{maneuver id: {...}}`` per maneuver, SI units, names of
+        :data:`INITIAL_STATE_NAMES`; the states not given come from the first recorded samples
+        as before.  Initial-state offsets estimated by the estimator are added to them.
     """
 
     initial_state_names: tuple[str, ...] = INITIAL_STATE_NAMES
@@ -118,6 +129,8 @@ class AerofitSimProblem:
         input_options: Mapping[str, Any] | None = None,
         recorded_gusts: bool = False,
         calibrated_wind: bool = False,
+        density: float | None = None,
+        initial_values: Mapping[str, Any] | None = None,
     ) -> None:
         from ...sim import OUTPUT_NAMES, SimModel, build_inputs
         from ._kernel import OVERRIDE_NAMES
@@ -140,6 +153,15 @@ class AerofitSimProblem:
         both = set(measured_states) & set(hold_states)
         if both:
             raise EstimationError(f"states {sorted(both)} are both measured and held")
+        if density is not None:
+            if "h" in measured_states:
+                raise EstimationError("density: a constant density holds the altitude; 'h' cannot also be measured")
+            if not (isinstance(density, (int, float)) and math.isfinite(float(density)) and float(density) > 0.0):
+                raise EstimationError(f"density must be a positive number [kg/m^3], got {density!r}")
+            hold_states = tuple(dict.fromkeys((*hold_states, "h")))
+        self.density = None if density is None else float(density)
+        if initial_values and trim != "none":
+            raise EstimationError(f"initial_values are the start of an untrimmed run: use trim='none' (got trim={trim!r})")
         self.model = model
         self.aircraft = aircraft
         self.output_names = tuple(outputs)
@@ -177,6 +199,9 @@ class AerofitSimProblem:
                 dT = meta.get("isa_delta_T", (meta.get("extra") or {}).get("isa_delta_T"))
                 if dT is not None and math.isfinite(float(dT)):
                     opts_m["delta_T"] = float(dT)
+            if self.density is not None:
+                hist = _at_density_altitude(hist, self.density, float(opts_m.get("delta_T", 0.0)), mid)
+                hists[-1] = hist
             try:
                 inp = build_inputs(aircraft, hist, meta=meta, thrust=thrust, n_avg=n_avg, name=mid, **opts_m)
             except SimulationError as exc:
@@ -219,7 +244,9 @@ class AerofitSimProblem:
         self._input_sets: dict[tuple[int, bytes], Any] = {}
         self._t0 = [float(inp.t[0]) for inp in inputs]
         if trim == "none":
-            self._meas_ic = [self._measured_initial(h, n_avg, mid) for h, mid in zip(hists, ids, strict=True)]
+            given = _given_initial_values(initial_values, ids)
+            self._meas_ic = [self._measured_initial(h, n_avg, mid, given[mid])
+                             for h, mid in zip(hists, ids, strict=True)]
         self.n_trims = 0
 
     # ---- the SimulationProblem interface ------------------------------------------------------
@@ -320,13 +347,14 @@ class AerofitSimProblem:
         return SimBatch(outputs, diverged, tuple(reasons), fail_time)
 
     # ---- internals ----------------------------------------------------------------------------
-    def _measured_initial(self, hist: Any, n_avg: int, mid: str) -> np.ndarray:
-        need = ("V", "h", "alpha", "theta")
-        for c in need:
-            if c not in hist:
-                raise missing_channel(c, list(hist), where=f"maneuver {mid!r}", needed_by="trim='none' initial state")
+    def _measured_initial(self, hist: Any, n_avg: int, mid: str, given: Mapping[str, float]) -> np.ndarray:
+        need = [c for c in ("V", "h", "alpha", "theta") if c not in given and c not in hist]
+        if need:
+            raise missing_channel(need[0], list(hist), where=f"maneuver {mid!r}",
+                                  needed_by="trim='none' initial state (or give it in initial_values)")
         n = max(int(n_avg), 1)
-        return np.array([float(np.mean(np.asarray(hist[c], float)[:n])) if c in hist else 0.0
+        return np.array([float(given[c]) if c in given else
+                         float(np.mean(np.asarray(hist[c], float)[:n])) if c in hist else 0.0
                          for c in INITIAL_STATE_NAMES])
 
     def _trim_for(self, m: int, theta: np.ndarray) -> tuple[bytes, Any, np.ndarray]:
@@ -421,6 +449,38 @@ class AerofitSimProblem:
                 at[b] = float(sets[idx[b]].t[fail_k[b]])
         oi = [OUTPUT_NAMES.index(o) for o in self.output_names]
         return outputs[:, :, oi], status != 0, tuple(REASONS[s] for s in status), at
+
+
+def _at_density_altitude(hist: Any, density: float, delta_T: float, mid: str) -> Any:
+    """A copy of *hist* whose altitude channel is the ISA density altitude of *density*."""
+    from ...atmosphere import density_altitude
+
+    try:
+        h = density_altitude(density, delta_T)
+    except ValueError as exc:
+        raise EstimationError(f"maneuver {mid!r}: density: {exc}") from None
+    return hist.with_channels({"h": np.full(len(np.asarray(hist.t)), h)})
+
+
+def _given_initial_values(values: Mapping[str, Any] | None, ids: Sequence[str]) -> dict[str, dict[str, float]]:
+    """``initial_values`` per maneuver id: one mapping for all maneuvers, or one per id."""
+    values = dict(values or {})
+    per_id = bool(values) and all(isinstance(v, Mapping) for v in values.values())
+    out: dict[str, dict[str, float]] = {}
+    for mid in ids:
+        v = dict(values.get(mid, {})) if per_id else values
+        for k, x in v.items():
+            if k not in INITIAL_STATE_NAMES:
+                raise EstimationError(f"initial_values: {k!r} is not an initial state{suggest(k, INITIAL_STATE_NAMES)}; "
+                                      f"choose from {INITIAL_STATE_NAMES}")
+            if not (isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(float(x))):
+                raise EstimationError(f"initial_values[{k!r}] of maneuver {mid!r} must be a finite number, got {x!r}")
+        out[mid] = {k: float(x) for k, x in v.items()}
+    if per_id:
+        unknown = sorted(set(values) - set(ids))
+        if unknown:
+            raise EstimationError(f"initial_values names maneuvers {unknown} that are not fitted; fitted: {list(ids)}")
+    return out
 
 
 def _override_values(x: np.ndarray, u0: np.ndarray, s_quat: int) -> np.ndarray:
