@@ -611,3 +611,54 @@ def test_given_initial_states_start_an_untrimmed_run(aircraft):
         AerofitSimProblem(linear_model(), [bad], aircraft, outputs=["q"], trim="none", initial_values={"gamma": 0.0})
     with pytest.raises(Exception, match="use trim='none'"):
         AerofitSimProblem(linear_model(), [bad], aircraft, outputs=["q"], initial_values=given)
+
+
+def test_measured_variables_feed_the_model_the_record_and_raw_rates_are_variables(aircraft, lat_maneuver):
+    # Analytic: with measured_variables=("beta",) the model's β is the record's β channel, not the
+    # simulated sideslip, while the states are integrated: the simulated side-force coefficient
+    # is CY_beta·β_rec(t) + CY_dr·δr(t) at every sample (inputs are exact at the samples), here
+    # with β_rec a made-up signal the flight never had; and a raw-rate regressor, a CY term on
+    # "p*0.5", adds CY_p·0.5·p(t) of the simulated roll rate.
+    from aerofit.estimate.output_error._sim import AerofitSimProblem
+
+    t = lat_maneuver.data.t
+    fake_beta = 0.02 * np.sin(1.3 * t)
+    data = lat_maneuver.data.with_channels({"beta": fake_beta, "CY": np.zeros(len(t))})
+    table = {"CY_beta": ("CY", "beta", -0.6), "CY_dr": ("CY", "dr", 0.15), "CY_p": ("CY", "p*0.5", -0.05),
+             "Cl_beta": ("Cl", "beta", -0.08), "Cl_p": ("Cl", "pshat", -0.45),
+             "Cn_beta": ("Cn", "beta", 0.1), "Cn_r": ("Cn", "rshat", -0.15), "Cn_dr": ("Cn", "dr", -0.07),
+             **{k: TRUTH[k] for k in ("CL_0", "CL_alpha", "CD_0", "Cm_0", "Cm_alpha", "Cm_q", "Cm_de")}}
+    model = linear_model(table=table)
+    prob = AerofitSimProblem(model, [Maneuver(lat_maneuver.meta, data)], aircraft, outputs=["CY", "p", "beta"],
+                             measured_variables=("beta",))
+    out = prob.simulate(prob.theta0[None, :], np.array([0]), None).outputs[0]
+    dr = np.asarray(data["dr"])  # a symmetric aircraft trims with the rudder at zero: δr as recorded
+    np.testing.assert_allclose(out[:, 0], -0.6 * fake_beta + 0.15 * dr - 0.05 * 0.5 * out[:, 1], rtol=0, atol=1e-12)
+    assert np.max(np.abs(out[:, 1])) > 1e-2  # the roll rate term is exercised
+    assert np.max(np.abs(out[:, 2] - fake_beta)) > 1e-3  # the simulated β is its own
+    with pytest.raises(Exception, match="not aero model variables"):
+        AerofitSimProblem(model, [lat_maneuver], aircraft, outputs=["p"], measured_variables=("adothat",))
+
+
+def test_lateral_two_state_fit_with_measured_sideslip_as_input(aircraft):
+    # The lateral two-state form (states p, r; β a measured input): the fit reads the model's β
+    # from the record (measured_variables) and fits only p and r.  Noise-free: the truth to the
+    # error of interpolating the sampled β linearly between samples (as measured states are).
+    # With noise on β, p, r: within 3σ and 1 % of the truth.  A noisy input acts as process noise
+    # on ṗ and ṙ, which the Cramér-Rao bounds of white residuals do not carry (its bias grows
+    # with σ_noise/σ_β), so the vane noise is a good vane's: 3e-4 rad on a β of 0.03 rad rms.
+    start = linear_model({"Cl_beta": -0.06, "Cl_p": -0.35, "Cn_beta": 0.13, "Cn_r": -0.10}, name="ee")
+    est = ["Cl_beta", "Cl_p", "Cn_beta", "Cn_r"]
+    truth = np.array([TRUTH[k][2] for k in est])
+    for sig in (None, {"beta": 3e-4, "p": 2e-3, "r": 1e-3}):
+        man = make_maneuver(linear_model(), aircraft, LAT_CONTROLS, ["beta", "p", "r"], mid="two", T=16.0, noise=sig,
+                            seed=5)
+        res = fit_output_error(start, [man], aircraft, estimate=est, outputs=["p", "r"], cost="ml",
+                               solver="gauss-newton", sim_options={"measured_variables": ("beta",)})
+        assert res.success, res.summary()
+        if sig is None:
+            np.testing.assert_allclose(res.value, truth, rtol=2e-3)
+        else:
+            z = (res.value - truth) / res.std
+            assert np.all(np.abs(z) < 3.0), z
+            assert np.all(np.abs(res.value / truth - 1) < 0.01)

@@ -43,6 +43,7 @@ from .expr import Polynomial, evaluate_polynomial, parse_regressor, variables_of
 VARIABLES: tuple[str, ...] = (
     "alpha", "beta", "mach", "phat", "qhat", "rhat", "pshat", "rshat", "adothat", "bdothat",
     "de", "da", "dr", "dsp", "dH", "det", "dtr", "dF", "dLG", "dpylon", "V", "qbar", "h",
+    "p", "q", "r",
 )
 VAR_INDEX = {v: i for i, v in enumerate(VARIABLES)}
 NV = len(VARIABLES)

@@ -54,6 +54,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--hold-states", metavar="LIST", default="",
                    help="states held at their initial values, of V,alpha,beta,phi,theta,psi,p,q,r,h (h: the "
                         "atmosphere of the initial altitude throughout)")
+    p.add_argument("--measured-variables", metavar="LIST", default="",
+                   help="aero model variables read from the record instead of the simulated state, at most 4 "
+                        "(a measured regressor: e.g. qhat, or beta for the lateral two-state form); every state "
+                        "is still integrated")
     p.add_argument("--density", type=float, metavar="RHO",
                    help="a constant air density [kg/m^3] instead of the ISA density of the integrated altitude: "
                         "the maneuver is flown at the ISA density altitude of RHO, held (no altitude channel needed)")
@@ -162,6 +166,8 @@ def cmd_fit_oe(args: argparse.Namespace) -> int:
     sim_options = {"trim": args.trim, "controls": args.controls, "thrust": args.thrust,
                    "measured_states": _list(args.measured_states), "hold_states": _list(args.hold_states),
                    "calibrated_wind": bool(args.calibrated_wind)}
+    if args.measured_variables:
+        sim_options["measured_variables"] = _list(args.measured_variables)
     if args.density is not None:
         sim_options["density"] = args.density
     if args.initial:
@@ -287,7 +293,7 @@ def _campaign_fit(args: argparse.Namespace) -> int:
                               f"drop MODEL ({args.model})")
     refuse_selection(args, "maneuver", "group", "bound", "each", "noise", "initial_states", "output_biases",
                      "measured_states", "hold_states", "calibrated_wind", "aircraft", "save", "no_save", "plot",
-                     "density", "initial")
+                     "density", "initial", "measured_variables")
     kw: dict[str, Any] = {}
     if args.estimate:
         kw["estimate"] = list(args.estimate)

@@ -17,11 +17,13 @@ S_POS, S_VEL, S_QUAT, S_RATE = 0, 3, 6, 10
 VARIABLES = (
     "alpha", "beta", "mach", "phat", "qhat", "rhat", "pshat", "rshat", "adothat", "bdothat",
     "de", "da", "dr", "dsp", "dH", "det", "dtr", "dF", "dLG", "dpylon", "V", "qbar", "h",
+    "p", "q", "r",
 )
 N_VAR = len(VARIABLES)
 V_ALPHA, V_BETA, V_MACH, V_PHAT, V_QHAT, V_RHAT, V_PSHAT, V_RSHAT, V_ADOT, V_BDOT = range(10)
 V_CTRL = 10  # first control variable; controls occupy V_CTRL .. V_CTRL + N_CTRL - 1
 V_V, V_QBAR, V_H = 20, 21, 22
+V_P, V_Q, V_R = 23, 24, 25  # body rates [rad/s], for expressions on the raw rates (q*1.215/104.67)
 
 # ---- input columns (per sample, linearly interpolated at RK4 stage times) ------------------
 CONTROLS = ("de", "da", "dr", "dsp", "dH", "det", "dtr", "dF", "dLG", "dpylon")
@@ -34,12 +36,15 @@ I_MASS = I_FT + 6  # mass [kg], CG x y z [m], Ixx Iyy Izz Ixz [kg m^2]
 I_WIND = I_MASS + 8  # wind velocity in NED [m/s] (air-mass motion)
 I_GUST = I_WIND + 3  # turbulence velocity in body axes [m/s]
 I_DTEMP = I_GUST + 3  # ISA temperature offset [K]
-N_IN = I_DTEMP + 1
+N_MEAS = 4  # aero variables taken from the record instead of the simulated state (AC_MEAS)
+I_MEAS = I_DTEMP + 1  # their recorded values, one column each
+N_IN = I_MEAS + N_MEAS
 FT_NAMES = ("Fx_T", "Fy_T", "Fz_T", "L_T", "M_T", "N_T")
 MASS_NAMES = ("mass", "x_cg", "y_cg", "z_cg", "Ixx", "Iyy", "Izz", "Ixz")
 INPUT_NAMES = (
     CONTROLS + tuple(f"n1_engine{i}" for i in range(NE_MAX)) + FT_NAMES + MASS_NAMES
     + ("wind_n", "wind_e", "wind_d", "gust_u", "gust_v", "gust_w", "delta_T")
+    + tuple(f"measured_{i}" for i in range(N_MEAS))
 )
 assert len(INPUT_NAMES) == N_IN
 
@@ -58,7 +63,8 @@ AC_ENGINE = 30  # 1: thrust from the engine table with N1 inputs
 AC_NENG = 31
 AC_ENG0 = 32  # per engine: x, y, z, thrust angle [rad], spool momentum at 100 % N1, cos and sin of the angle
 AC_ENG_STRIDE = 7
-AC_SIZE = AC_ENG0 + NE_MAX * AC_ENG_STRIDE
+AC_MEAS = AC_ENG0 + NE_MAX * AC_ENG_STRIDE  # per I_MEAS column: the VARIABLES index it replaces, -1 none
+AC_SIZE = AC_MEAS + N_MEAS
 
 # ---- auxiliary quantities the derivative hands to the sensor model ------------------------
 A_V, A_ALPHA, A_BETA, A_MACH, A_QBAR, A_PS, A_TS, A_RHO, A_ADOT, A_BDOT = range(10)

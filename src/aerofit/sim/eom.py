@@ -63,6 +63,7 @@ from ._layout import (
     AC_ENG_STRIDE,
     AC_ENGINE,
     AC_G,
+    AC_MEAS,
     AC_NENG,
     AC_QGAIN,
     AC_REF,
@@ -72,11 +73,13 @@ from ._layout import (
     I_FT,
     I_GUST,
     I_MASS,
+    I_MEAS,
     I_N1,
     I_WIND,
     N_AUX,
     N_CTRL,
     N_IN,
+    N_MEAS,
     N_STATE,
     N_VAR,
     V_ADOT,
@@ -86,10 +89,13 @@ from ._layout import (
     V_CTRL,
     V_H,
     V_MACH,
+    V_P,
     V_PHAT,
     V_PSHAT,
+    V_Q,
     V_QBAR,
     V_QHAT,
+    V_R,
     V_RHAT,
     V_RSHAT,
     V_V,
@@ -275,6 +281,15 @@ def derivative(x, u, ud, plan, active, ca, ac, g_n1, g_mach, g_alt, table, xdot,
     var[V_V] = V
     var[V_QBAR] = qbar
     var[V_H] = h
+    var[V_P] = p
+    var[V_Q] = q
+    var[V_R] = r
+    # aero variables taken from the record (measured regressors, e.g. a measured q̂ or β): the
+    # states stay integrated, only the model sees the recorded values
+    for k in range(N_MEAS):
+        vi = ac[AC_MEAS + k]
+        if vi >= 0.0:
+            var[_ix(int(vi))] = u[_ix(I_MEAS + k)]
     g = ac[AC_G]
     gx = c13 * g
     gy = c23 * g

@@ -174,6 +174,31 @@ class SimInputs:
         return replace(self, U=U, name=self.name)
 
 
+def measured_variable_columns(inputs: SimInputs, history: Any, variables: Sequence[str], aircraft: Aircraft,
+                              meta: Mapping[str, Any] | None = None) -> SimInputs:
+    """*inputs* with the recorded values of the aero *variables* in its ``measured_<i>`` columns.
+
+    The values come from the record's channels as equation error computes them
+    (:func:`aerofit.aero.model.compute_variables`: ``qhat`` = q c̄ / 2V of the recorded q and V,
+    ``beta`` the recorded sideslip...), for a :class:`SimModel` with the same
+    ``measured_variables``.  A variable the record cannot give is an error naming the channel.
+    """
+    from ..aero.model import compute_variables
+
+    hist = history.data if hasattr(history, "data") and hasattr(history, "meta") else history
+    channels = {c: np.asarray(hist[c], float) for c in hist}
+    vals = compute_variables(channels, aircraft.geometry.b, aircraft.geometry.cbar, meta=dict(meta or {}),
+                             needed=set(variables))
+    cols = {}
+    for k, v in enumerate(variables):
+        x = np.broadcast_to(np.asarray(vals[v], float), (len(np.asarray(hist.t)),))[:inputs.n]
+        if not np.all(np.isfinite(x)):
+            row = int(np.argmax(~np.isfinite(x)))
+            raise SimulationError(f"inputs {inputs.name!r}: measured variable {v!r} is not finite at row {row}")
+        cols[f"measured_{k}"] = x
+    return inputs.with_columns(**cols)
+
+
 def _as_series(v: Any, n: int, what: str) -> np.ndarray:
     a = np.asarray(v, dtype=float)
     if a.ndim == 0:

@@ -24,12 +24,14 @@ from ._layout import (
     AC_ENV,
     AC_G,
     AC_IMU,
+    AC_MEAS,
     AC_NENG,
     AC_PITOT,
     AC_QGAIN,
     AC_REF,
     AC_S,
     AC_SIZE,
+    N_MEAS,
     NE_MAX,
     VARIABLES,
 )
@@ -67,6 +69,12 @@ class SimModel:
     alpha_dot_pass : bool or None
         Evaluate the aero model a second time with α̇, β̇ (see :mod:`aerofit.sim.eom`).  ``None``
         decides from the model: on when it uses ``adothat`` or ``bdothat``.
+    measured_variables : tuple of str
+        Aero model variables (at most four, of ``VARIABLES`` but ``adothat``/``bdothat``) the
+        model reads from the inputs' ``measured_<i>`` columns instead of the simulated state: a
+        measured regressor (e.g. ``"qhat"`` from the recorded q and V, ``"beta"`` from the
+        recorded sideslip) while every state is still integrated.  The caller fills the
+        columns, in this order (:func:`aerofit.sim.inputs.measured_variable_columns`).
     """
 
     aircraft: Aircraft
@@ -75,10 +83,18 @@ class SimModel:
     gravity: float = G0
     quat_gain: float = 1.0
     alpha_dot_pass: bool | None = None
+    measured_variables: tuple[str, ...] = ()
     _cache: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         ac = self.aircraft
+        mv = tuple(self.measured_variables)
+        bad = [v for v in mv if v not in VARIABLES or v in ("adothat", "bdothat")]
+        if bad:
+            raise SimulationError(f"measured_variables {bad} are not aero model variables the record can give; "
+                                  f"choose from {[v for v in VARIABLES if v not in ('adothat', 'bdothat')]}")
+        if len(mv) > N_MEAS or len(set(mv)) != len(mv):
+            raise SimulationError(f"measured_variables {list(mv)}: at most {N_MEAS} distinct variables")
         if len(ac.engines) > NE_MAX:
             raise SimulationError(f"aircraft {ac.name!r} has {len(ac.engines)} engines; the simulator supports {NE_MAX}")
         if self.engine_model and ac.thrust_table is None:
@@ -169,6 +185,9 @@ class SimModel:
             ac[o + 3] = e.thrust_angle
             ac[o + 4] = e.spool_momentum_100
             ac[o + 5], ac[o + 6] = np.cos(e.thrust_angle), np.sin(e.thrust_angle)
+        ac[AC_MEAS:AC_MEAS + N_MEAS] = -1.0
+        for k, v in enumerate(self.measured_variables):
+            ac[AC_MEAS + k] = VARIABLES.index(v)
         return ac
 
     def thrust_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

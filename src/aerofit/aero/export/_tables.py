@@ -31,7 +31,7 @@ log = logging.getLogger(__name__)
 VARIABLE_UNITS: dict[str, str] = {
     **{v: "rad" for v in ("alpha", "beta", "de", "da", "dr", "dsp", "dH", "det", "dtr", "dF")},
     **{v: "nd" for v in ("mach", "phat", "qhat", "rhat", "pshat", "rshat", "adothat", "bdothat", "dLG", "dpylon")},
-    "V": "m/s", "qbar": "Pa", "h": "m",
+    "V": "m/s", "qbar": "Pa", "h": "m", "p": "rad/s", "q": "rad/s", "r": "rad/s",
 }
 
 #: Meaning of each model variable (descriptions in the exported files).
@@ -50,6 +50,7 @@ VARIABLE_DESCRIPTIONS: dict[str, str] = {
     "dtr": "rudder trim tab deflection", "dF": "flap deflection, trailing edge down positive",
     "dLG": "landing gear position, 0 up, 1 down", "dpylon": "pylons fitted (0 or 1)",
     "V": "true airspeed", "qbar": "dynamic pressure", "h": "pressure altitude",
+    "p": "body roll rate", "q": "body pitch rate", "r": "body yaw rate",
 }
 
 COEFFICIENT_DESCRIPTIONS: dict[str, str] = {

@@ -131,6 +131,8 @@ def _derived(v: str) -> ET.Element:
         return _product(_prop("aero/qbar-psf"), _val(PSF))
     if v == "h":
         return _product(_prop("atmosphere/pressure-altitude"), _val(FT))
+    if v in ("p", "q", "r"):  # the rates the normalised ones above are made of
+        return _prop(f"velocities/{v}-aero-rad_sec")
     raise ModelSpecError(f"no JSBSim property for aerofit variable {v!r}; give one in properties={{{v!r}: ...}}")
 
 

@@ -29,7 +29,7 @@ import numpy as np
 
 from ...aero.model import AeroModel
 from ...aircraft import Aircraft
-from ...errors import EstimationError, SimulationError, TrimError, missing_channel, suggest
+from ...errors import ChannelError, EstimationError, SimulationError, TrimError, missing_channel, suggest
 from .problem import SimBatch
 
 log = logging.getLogger(__name__)
@@ -102,6 +102,11 @@ class AerofitSimProblem:
         altitude of *density* (with the maneuver's ``delta_T``), held there: the speed of sound,
         so Mach, is that altitude's, and the simulated ``h`` is that altitude.  No altitude
         channel is needed.
+    measured_variables : sequence of str
+        Aero model variables read from the record instead of the simulated state (at most
+        four): a measured regressor inside the model, e.g. ``("qhat",)`` (q̂ of the recorded q
+        and V) or ``("beta",)`` (the lateral two-state form, β a measured input).  Every state
+        is still integrated; unlike ``measured_states`` only the aero model sees the record.
     initial_values : mapping, optional
         Given initial states (``trim="none"``): ``{"V": 120.0, "alpha": 0.05, ...}`` for every
         maneuver, or ``{maneuver id: {...}}`` per maneuver, SI units, names of
@@ -131,6 +136,7 @@ class AerofitSimProblem:
         calibrated_wind: bool = False,
         density: float | None = None,
         initial_values: Mapping[str, Any] | None = None,
+        measured_variables: Sequence[str] = (),
     ) -> None:
         from ...sim import OUTPUT_NAMES, SimModel, build_inputs
         from ._kernel import OVERRIDE_NAMES
@@ -175,7 +181,12 @@ class AerofitSimProblem:
         self.override = bool(self.measured_states or self.hold_states)
         self._ov_mask = np.array([n in self.measured_states or n in self.hold_states for n in OVERRIDE_NAMES])
         uses_rates = bool({"adothat", "bdothat"} & model.required_variables())
-        self.sim_model = SimModel(aircraft, aero=model, engine_model=(thrust == "engine"), alpha_dot_pass=uses_rates)
+        self.measured_variables = tuple(measured_variables)
+        try:
+            self.sim_model = SimModel(aircraft, aero=model, engine_model=(thrust == "engine"),
+                                      alpha_dot_pass=uses_rates, measured_variables=self.measured_variables)
+        except SimulationError as exc:
+            raise EstimationError(str(exc)) from None
         self._theta0 = np.asarray(model.theta, float).copy()
         if trim == "longitudinal":
             rel = np.zeros(len(self._theta0), dtype=bool)
@@ -206,6 +217,13 @@ class AerofitSimProblem:
                 inp = build_inputs(aircraft, hist, meta=meta, thrust=thrust, n_avg=n_avg, name=mid, **opts_m)
             except SimulationError as exc:
                 raise EstimationError(f"maneuver {mid!r}: cannot build simulation inputs: {exc}") from None
+            if self.measured_variables:
+                from ...sim.inputs import measured_variable_columns
+
+                try:
+                    inp = measured_variable_columns(inp, hist, self.measured_variables, aircraft, meta)
+                except (SimulationError, ChannelError) as exc:
+                    raise EstimationError(f"maneuver {mid!r}: measured_variables: {exc}") from None
             if recorded_gusts:
                 from ...sim._layout import I_GUST
 
