@@ -146,3 +146,20 @@ def test_constants_are_checked_against_the_quantity_they_name(tmp_path: Path) ->
         _write(tmp_path, constants='[constants]\nh = { value = 3, unit = "kg" }\n')
     with pytest.raises(SchemaError, match=r"unknown constant 'altitude' in .*map\.toml \[constants\].*'h'"):
         _write(tmp_path, constants='[constants]\naltitude = { value = 3, unit = "ft" }\n')
+
+
+def test_a_constant_air_density_gives_the_dynamic_pressure(tmp_path: Path) -> None:
+    # The textbook record: no altitude, the test day's air density given as a mapping constant
+    # (in slug/ft³, the provider's unit: 1 slug/ft³ = 515.378818 kg/m³).  q̄ = ½ρV² with exactly
+    # that density, the altitude is its ISA density altitude, and the notes say so.
+    rho = 0.0015381 * LB * G0 / FT / FT**3  # 0.0015381 slug/ft³ ≈ 0.7927 kg/m³
+    consts = CONSTANTS.replace('h = { value = 6500, unit = "ft" }', 'rho = { value = 0.0015381, unit = "slug/ft**3" }')
+    m = _write(tmp_path, constants=consts)
+    assert "h" not in m.data and "h" not in m.meta.loading
+    res = preprocess(m, _aircraft(), OPTS)
+    th = res.data
+    np.testing.assert_allclose(th["rho"], rho, rtol=1e-9)
+    np.testing.assert_allclose(th["qbar"], 0.5 * rho * m.data["V"] ** 2, rtol=1e-9)
+    np.testing.assert_allclose(float(isa(th["h"][0]).density), rho, rtol=1e-12)
+    assert "density altitude" in res.sources["h"]
+    assert any("density altitude" in note for note in res.notes), res.notes

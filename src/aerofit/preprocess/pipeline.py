@@ -217,7 +217,7 @@ def accelerations_at_cg(
 
 
 ALTITUDE_STEP = ("air data from recorded V (density needs the altitude: record h or p_static, "
-                 "or give h as a mapping constant)")
+                 "or give h, or the air density rho, as a mapping constant)")
 
 
 def air_data_channels(th: TimeHistory, options: PreprocessOptions, notes: list[str],
@@ -226,8 +226,11 @@ def air_data_channels(th: TimeHistory, options: PreprocessOptions, notes: list[s
     """h, mach, T_static, V, rho, qbar from pitot-static data or recorded V and h.
 
     With recorded V the altitude is the ``h`` channel, else the pressure altitude of
-    ``p_static``, else the constant ``h`` of *constants* (noted); *sources* gets where the air
-    data (``"air data"``) and, with recorded V, the altitude (``"h"``) came from.
+    ``p_static``, else the constant ``h`` of *constants* (noted), else -- with an air density
+    ``rho`` recorded or constant [kg/m^3] -- the ISA density altitude of that density (with
+    ``delta_T``; noted), so that q̄ = ½ρV² with the given density and Mach is that altitude's;
+    *sources* gets where the air data (``"air data"``) and, with recorded V, the altitude
+    (``"h"``) came from.
     """
     consts = constants or {}
     src_of = sources if sources is not None else {}
@@ -256,6 +259,19 @@ def air_data_channels(th: TimeHistory, options: PreprocessOptions, notes: list[s
             src_of["h"] = CONSTANT
             notes.append(f"no altitude channel: pressure altitude 'h' is the constant {float(consts['h']):.6g} m "
                          "(maneuver loading) at every sample")
+        elif "rho" in th or "rho" in consts:
+            from ..atmosphere import density_altitude
+
+            rho, rsrc = (np.asarray(th["rho"], float), CHANNEL) if "rho" in th else (
+                np.full(th.n, float(consts["rho"])), CONSTANT)
+            try:
+                levels = {float(r): density_altitude(float(r), options.delta_T) for r in np.unique(rho)}
+            except ValueError as exc:
+                raise DataError(f"air density 'rho' ({rsrc}): {exc}") from None
+            h = np.array([levels[float(r)] for r in rho])
+            src_of["h"] = f"ISA density altitude of rho ({rsrc})"
+            notes.append(f"no altitude channel: 'h' is the ISA{options.delta_T:+g} K density altitude of the air "
+                         f"density rho ({rsrc}, {float(np.mean(rho)):.6g} kg/m^3 mean), so q̄ = ½ρV² with it")
         else:
             th.require(["h"], needed_by=ALTITUDE_STEP)
         T = None
@@ -348,7 +364,7 @@ def preprocess_inputs_missing(th: TimeHistory, options: PreprocessOptions | None
     else:
         if "V" not in th:
             miss.append(("V", "air data (record p_static and p_total, or V)"))
-        if "h" not in th and "p_static" not in th and "h" not in consts:
+        if "h" not in th and "p_static" not in th and "h" not in consts and "rho" not in th and "rho" not in consts:
             miss.append(("h", ALTITUDE_STEP))
     miss += mass_inputs_missing(th, consts)
     miss += [(c, "preprocess (angular rates)") for c in (("q",) if lon else ("p", "q", "r")) if c not in th]

@@ -70,7 +70,7 @@ STANDARD_CHANNELS: dict[str, tuple[str, str]] = {
 # Quantities a column mapping's ``[constants]`` may give (standard channel names): the stages read
 # each of them from a recorded channel first, then from such a constant (the same value at every
 # sample), then from the aircraft file (aerofit.preprocess.inputs).
-CONSTANT_INPUTS: tuple[str, ...] = ("mass", "x_cg", "y_cg", "z_cg", "Ixx", "Iyy", "Izz", "Ixz", "fuel_mass", "h")
+CONSTANT_INPUTS: tuple[str, ...] = ("mass", "x_cg", "y_cg", "z_cg", "Ixx", "Iyy", "Izz", "Ixz", "fuel_mass", "h", "rho")
 
 
 def standard_unit(name: str) -> str | None:
