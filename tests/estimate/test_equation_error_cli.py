@@ -79,7 +79,9 @@ def test_fit_ee_base_then_frozen_increments(db, capsys):
     assert rc == 0
     res = json.loads(out1.read_text())
     (cl,) = res["results"]
-    assert list(cl) == ["method", "coefficient", "group", "maneuvers", "n_samples", "parameters", "fit", "converged"]
+    # the band key is the automatic band's (the default), added to the result's keys
+    assert list(cl) == ["method", "coefficient", "group", "maneuvers", "n_samples", "parameters", "fit", "converged",
+                        "band"]
     assert cl["coefficient"] == "Cl" and cl["maneuvers"] == ["c0", "c1", "c2"] and cl["n_samples"] == 1200
     assert "Cl_junk" not in cl["parameters"]  # rejected by the stepwise search
     assert cl["parameters"]["Cl_da"]["value"] == pytest.approx(-0.1, abs=5e-4)
@@ -116,8 +118,10 @@ def test_fit_ee_tsqr_solver_matches_default(db, capsys):
     outs = {}
     for solver in ("qr", "tsqr"):
         out = db / f"{solver}.json"
+        # tsqr fits every frequency (it cannot band-limit): so does qr with --band-hz none
+        band = ["--band-hz", "none"] if solver == "qr" else []
         assert main(["--db", dbp, "-q", "fit-ee", model, "--group", "CCGU-lat", "--solver", solver, "--no-save",
-                     "--json", str(out)]) == 0
+                     *band, "--json", str(out)]) == 0
         outs[solver] = json.loads(out.read_text())["results"][0]["parameters"]
     for k, v in outs["qr"].items():
         assert outs["tsqr"][k]["value"] == pytest.approx(v["value"], rel=1e-10, abs=1e-14)
@@ -222,6 +226,18 @@ def test_fit_ee_says_the_model_axes_in_its_summary_and_json(db, capsys):
     assert rc == 0
     printed = capsys.readouterr().out
     assert "moments Cl/Cn about stability axes" in printed
-    assert "band: every frequency (no --band-hz)" in printed  # the other default that changes the answer
+    # the other default that changes the answer: the band, chosen from the data's noise spectrum
+    assert "band: chosen per coefficient from the data's noise spectrum" in printed
     res = json.loads(out.read_text())
-    assert res["axes"] == {"force": "lift_drag", "moment": "stability"} and res["band_hz"] is None
+    assert res["axes"] == {"force": "lift_drag", "moment": "stability"} and res["band_hz"] == "auto"
+    fit = res["results"][0]
+    assert res["bands"] == {"Cl": fit["band"]["band_hz"]}
+    assert f"below {fit['band']['band_hz']:.3g} Hz, chosen from the noise spectrum" in printed
+    with Database.open(db / "db") as d:
+        assert set(fit["band"]["per_maneuver"]) == set(d.group("CCGU-lat"))
+    # --band-hz none: every frequency, said so
+    rc = main(["--db", str(db / "db"), "fit-ee", str(db / "model.toml"), "--group", "CCGU-lat", "--no-save",
+               "--band-hz", "none", "--json", str(out)])
+    assert rc == 0 and "band: every frequency (--band-hz none" in capsys.readouterr().out
+    res = json.loads(out.read_text())
+    assert res["band_hz"] is None and res["bands"] == {"Cl": None} and "band" not in res["results"][0]

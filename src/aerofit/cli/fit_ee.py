@@ -6,7 +6,7 @@ import argparse
 import contextlib
 import logging
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from .._cliutil import add_json_option, console, progress, write_json
 from ..errors import EstimationError, ModelSpecError
@@ -42,11 +42,15 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--no-colored", action="store_true", help="report white-residual standard errors only")
     p.add_argument("--drop-nonfinite", action="store_true",
                    help="leave out samples with non-finite coefficient or variables (counted per maneuver)")
-    p.add_argument("--band-hz", type=float, default=None, metavar="HZ",
+    p.add_argument("--band-hz", type=band_arg, default=None, metavar="HZ|auto|none",
                    help="fit in the band below HZ: the coefficient and every regressor low-passed by the same "
-                        "filter, so the reconstruction's smoothing does not bias the derivatives (not with tsqr). "
-                        "Default: every frequency, which on noisy records biases the rate and control derivatives; "
-                        "choose HZ below the smoothing's roll-off and above the maneuvers' content (the demo: 1.5)")
+                        "filter, so the reconstruction's smoothing and the regressors' noise do not bias the rate "
+                        "and control derivatives (not with tsqr).  Default 'auto': chosen per coefficient from "
+                        "the data's noise spectrum, half the lowest frequency, over the maneuvers, at which the "
+                        "coefficient's or a regressor's sine-series spectrum meets its flat noise floor (the "
+                        "Wiener smoother's cut-off of that signal), clipped to [0.3 Hz, 0.4 x Nyquist]; the "
+                        "band, the signal that set it and every maneuver's edge are printed and in the JSON.  "
+                        "'none': every frequency (the default with tsqr, which cannot band-limit)")
     p.add_argument("--uncertainty", choices=("calibration",), action="append", default=None,
                    help="also propagate the sensor calibration's covariance into the σ (std_total): each "
                         "maneuver re-corrected from its preprocess revision with each calibration parameter "
@@ -63,13 +67,38 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.set_defaults(func=cmd_fit_ee)
 
 
-def band_text(band_hz: float | None) -> str:
+def band_arg(text: str) -> float | str:
+    """``--band-hz``: a frequency [Hz], ``auto`` or ``none``."""
+    word = text.strip().lower()
+    if word in ("auto", "none"):
+        return word
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a frequency in Hz, 'auto' or 'none', got {text!r}") from None
+
+
+def resolve_band(band: float | str | None, solver: str) -> float | Literal["auto"] | None:
+    """The band the fit uses: ``--band-hz`` as given, ``auto`` when not given (every frequency
+    with the streaming solver ``tsqr``, which cannot band-limit); ``none`` is None."""
+    if band is None:
+        return None if solver == "tsqr" else "auto"
+    if band == "auto":
+        return "auto"
+    return None if band == "none" else float(band)
+
+
+def band_text(band_hz: float | str | None) -> str:
     """The equation-error band as said with every fit (the default changes the answer on noisy data)."""
     if band_hz is None:
-        return ("every frequency (no --band-hz): on noisy records the differentiated rates and the "
-                "reconstruction's smoothing can bias the rate and control derivatives; a band below the "
-                "smoothing's roll-off and above the maneuvers' content (e.g. --band-hz 1.5) avoids it")
-    return f"below {band_hz:g} Hz (the coefficient and every regressor low-passed by the same filter)"
+        return ("every frequency (--band-hz none, or the tsqr solver): on noisy records the differentiated "
+                "rates and the reconstruction's smoothing can bias the rate and control derivatives; "
+                "--band-hz auto chooses a band from the data's noise spectrum")
+    if band_hz == "auto":
+        return ("chosen per coefficient from the data's noise spectrum (--band-hz auto: half the lowest "
+                "frequency where the coefficient's or a regressor's spectrum meets its noise floor); "
+                "each fit's band is printed with it")
+    return f"below {float(band_hz):g} Hz (the coefficient and every regressor low-passed by the same filter)"
 
 
 def cmd_fit_ee(args: argparse.Namespace) -> int:
@@ -94,6 +123,7 @@ def cmd_fit_ee(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         raise EstimationError(f"--workers must be >= 1, got {args.workers}")
     solver: Solver = args.solver or ("tsqr" if distributed else "qr")
+    band = resolve_band(args.band_hz, solver)
 
     model = AeroModel.from_toml(args.model)
     with Database.open(args.db) as db, contextlib.ExitStack() as stack:
@@ -109,7 +139,7 @@ def cmd_fit_ee(args: argparse.Namespace) -> int:
         data = group_data(db, model, args.group, args.coefficient, aircraft=args.aircraft, maneuvers=maneuvers)
         engine = Engine(scheduler=args.scheduler, workers=args.workers) if distributed else None
         est = EquationError(svd_rtol=args.svd_rtol, solver=solver, colored_residuals=not args.no_colored,
-                            engine=engine, drop_nonfinite=args.drop_nonfinite, band_hz=args.band_hz)
+                            engine=engine, drop_nonfinite=args.drop_nonfinite, band_hz=band)
         settings = {**est.get_params(), "stepwise": args.stepwise, "criterion": args.criterion, "f_in": args.f_in,
                     "revision": args.revision, "uncertainty": list(args.uncertainty or [])}
         propagation = None
@@ -131,7 +161,7 @@ def cmd_fit_ee(args: argparse.Namespace) -> int:
             if not args.quiet:
                 console.print(f"axes: forces {model.force_axes}, moments Cl/Cn about {model.moment_axes} axes "
                               "(the model file's force_axes / moment_axes)")
-                console.print(f"band: {band_text(args.band_hz)}")
+                console.print(f"band: {band_text(band)}")
             for coef, items in data.items():
                 if args.stepwise:
                     sw = stepwise(model, coef, items, criterion=args.criterion, f_in=args.f_in, estimator=est,
@@ -188,7 +218,9 @@ def cmd_fit_ee(args: argparse.Namespace) -> int:
     write_json(args.json, {"run_id": run_id, "model": saved, "results": [r.to_dict() for r in results],
                            # the default that changes Cl/Cn, said with every fit
                            "axes": {"force": model.force_axes, "moment": model.moment_axes},
-                           "band_hz": args.band_hz,
+                           "band_hz": band,
+                           # additive: the band each coefficient was fitted in (chosen where "auto")
+                           "bands": {r.coefficient: r.settings.get("band_hz") for r in results},
                            "converged": not unconverged, "status": "not_converged" if unconverged else "converged",
                            "message": "; ".join(unconverged) or "every fit converged"})
     return 1 if unconverged else 0
@@ -203,7 +235,10 @@ def _campaign_fit(args: argparse.Namespace) -> int:
     refuse_selection(args, "coefficient", "freeze", "stepwise", "solver", "workers", "scheduler", "svd_rtol",
                      "no_colored", "drop_nonfinite", "aircraft", "save", "no_save", "plot")
     kw: dict[str, Any] = {}
-    if args.band_hz is not None:
+    if args.band_hz == "none":
+        raise EstimationError("--band-hz none with --campaign: the campaign's [estimation] band_hz is a frequency "
+                              "in Hz, or left out for the band chosen from the data (auto)")
+    if args.band_hz not in (None, "auto"):
         kw["band_hz"] = args.band_hz
     if args.uncertainty:
         kw["uncertainty"] = list(args.uncertainty)

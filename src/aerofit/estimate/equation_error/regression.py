@@ -89,6 +89,7 @@ from ...aero.model import VAR_INDEX, VARIABLES, AeroModel, Term, compute_variabl
 from ...errors import DataError, EstimationError, ModelSpecError, missing_channel
 from ..statistics import FitStatistics, TheilMoments
 from ..vocabulary import status_word, vocabulary_json
+from .band import BandChoice, choose_band
 from .design import (
     DataLike,
     Design,
@@ -417,6 +418,8 @@ class EquationErrorResult:
             "fit": self.fit.to_dict(),
             "converged": bool(self.converged),
         }
+        if self.settings.get("band_rule") == "auto":  # additive: the band chosen from the data
+            d["band"] = dict(self.settings["band_auto"])
         if extended:
             # defaults that change the answer are said with the fit: Cl/Cn about stability or
             # body axes, forces as CL/CD/CY or CX/CY/CZ
@@ -451,7 +454,7 @@ class EquationErrorResult:
         tab = Table(title=f"{self.coefficient} — group {self.group or '?'}: {len(self.maneuvers)} maneuvers, "
                           f"{self.n_samples} samples",
                     caption=f"{self.fit}   rank {self.rank}/{int(self.estimated.sum())}, "
-                            f"σ̂ {self.sigma:.3g}, PSE {self.pse:.3g}")
+                            f"σ̂ {self.sigma:.3g}, PSE {self.pse:.3g}\nband: {self.band_text()}")
         tab.add_column("parameter")
         tab.add_column("value", justify="right")
         tab.add_column("σ", justify="right")
@@ -476,6 +479,18 @@ class EquationErrorResult:
                 cells.append(f"{tot[i]:.2g}" if not self.fixed[i] else "—")
             tab.add_row(*cells, f"{ratio:.1f}" if not self.fixed[i] and math.isfinite(ratio) else "", flag)
         return tab
+
+    def band_text(self) -> str:
+        """The band the fit used, said with every summary (the band changes the answer on noisy data)."""
+        band = self.settings.get("band_hz")
+        if self.settings.get("band_rule") == "auto":
+            auto = self.settings["band_auto"]
+            clip = f", clipped to the {'minimum' if auto['clipped'] == 'min' else 'maximum'}" if auto["clipped"] else ""
+            return (f"below {band:.3g} Hz, chosen from the noise spectrum (half the lowest noise edge, "
+                    f"set by {auto['limited_by']}{clip})")
+        if band is None:
+            return "every frequency"
+        return f"below {band:g} Hz (given)"
 
     def summary(self) -> str:
         """Plain-text summary: parameter table, dropped directions and diagnostics messages."""
@@ -632,9 +647,8 @@ class GroupDesign(Design):
     """
 
     def __init__(self, model: AeroModel, coefficient: str, data: Iterable[DataLike],
-                 band_hz: float | None = None) -> None:
+                 band_hz: float | Literal["auto"] | None = None) -> None:
         self.coefficient = coefficient
-        self.band_hz = band_hz
         self.names = tuple(model.parameters_of(coefficient))
         self.items = as_maneuver_data(data)
         self.X: list[np.ndarray] = []
@@ -643,10 +657,18 @@ class GroupDesign(Design):
         colsum = np.zeros(P)
         colsq = np.zeros(P)
         ysum = 0.0
-        for d in self.items:
-            X, y = design_block(model, coefficient, d, self.names)
-            if band_hz is not None:
-                X, y = band_limit(X, y, d.t, band_hz)
+        blocks = [design_block(model, coefficient, d, self.names) for d in self.items]
+        #: the band chosen from the data (band_hz="auto"), with the rule and each maneuver's edge
+        self.band_choice: BandChoice | None = None
+        if band_hz == "auto":
+            self.band_choice = choose_band([(d.maneuver_id, X, y, d.t) for d, (X, y) in zip(self.items, blocks,
+                                                                                           strict=True)],
+                                           self.names, coefficient)
+            band_hz = self.band_choice.band_hz
+        self.band_hz: float | None = None if band_hz is None else float(band_hz)
+        for d, (X, y) in zip(self.items, blocks, strict=True):
+            if self.band_hz is not None:
+                X, y = band_limit(X, y, d.t, self.band_hz)
             self.X.append(X)
             self.y.append(y)
             colsum += X.sum(axis=0)
@@ -858,11 +880,16 @@ class EquationError:
         dropouts), reporting the count per maneuver in ``diagnostics.messages`` and
         ``settings["dropped_rows"]``; default False: such a sample is an error naming the
         maneuver and row.
-    band_hz : float, optional
+    band_hz : float, "auto" or None
         Fit in the band below this frequency [Hz]: the coefficient and every regressor column
         of each maneuver low-passed by the same filter (:func:`band_limit`), which removes the
-        bias the reconstruction's smoothing puts on control and rate derivatives.  The fit
-        statistics, residuals and predictions are then those of the band-limited data.  Not
+        bias the reconstruction's smoothing and the regressors' noise put on control and rate
+        derivatives.  The fit statistics, residuals and predictions are then those of the
+        band-limited data.  ``"auto"``: chosen per fit from the data's noise spectrum
+        (:func:`aerofit.estimate.equation_error.band.choose_band`: half the lowest frequency
+        where the coefficient's or a regressor's spectrum meets its noise floor, clipped);
+        the chosen band, the rule and each maneuver's edge are in ``settings``
+        (``band_hz``, ``band_rule``, ``band_auto``).  None (default): every frequency.  Not
         with solver ``"tsqr"``.
 
     Examples
@@ -890,7 +917,7 @@ class EquationError:
         engine: Any = None,
         chunk_rows: int = 100_000,
         drop_nonfinite: bool = False,
-        band_hz: float | None = None,
+        band_hz: float | Literal["auto"] | None = None,
     ) -> None:
         if solver not in _SOLVERS:
             raise EstimationError(f"solver must be one of {', '.join(map(repr, _SOLVERS))}, got {solver!r}")
@@ -898,8 +925,10 @@ class EquationError:
             raise EstimationError(f"engine is used by solver 'tsqr' only, got solver {solver!r}")
         if not isinstance(chunk_rows, int) or chunk_rows < 1:
             raise EstimationError(f"chunk_rows must be a positive integer, got {chunk_rows!r}")
-        if band_hz is not None and not (isinstance(band_hz, (int, float)) and math.isfinite(band_hz) and band_hz > 0):
-            raise EstimationError(f"band_hz must be a positive frequency in Hz, got {band_hz!r}")
+        if band_hz is not None and band_hz != "auto" and not (
+                isinstance(band_hz, (int, float)) and not isinstance(band_hz, bool) and math.isfinite(band_hz)
+                and band_hz > 0):
+            raise EstimationError(f"band_hz must be a positive frequency in Hz, 'auto' or None, got {band_hz!r}")
         if band_hz is not None and solver == "tsqr":
             raise EstimationError("band_hz (band-limited equation error) is not available with solver 'tsqr'; "
                                   "use 'qr', 'svd' or 'gram'")
@@ -1058,6 +1087,11 @@ class EquationError:
         theta_new[idx] = p
         settings = self.get_params()
         settings["svd_rtol_used"] = rtol
+        choice = getattr(design, "band_choice", None)
+        if choice is not None:  # additive: the band chosen from the data, and why
+            settings["band_hz"] = choice.band_hz
+            settings["band_rule"] = "auto"
+            settings["band_auto"] = choice.to_dict()
         return EquationErrorResult(
             model=model.with_theta(theta_new), coefficient=coefficient, group=group, maneuvers=design.ids,
             n_samples=N, names=names, values=_ro(p), std=_ro(std), std_conventional=_ro(std_c), p0=_ro(p0),

@@ -338,7 +338,14 @@ def stepwise(
     rejected = tuple(n for n in cand if n not in included)
     keep = [t for t in model.terms if t.coefficient != coefficient or t.name in selected]
     new_model = AeroModel(keep, model.force_axes, model.moment_axes, model.name, model.metadata)
-    result = est.fit(new_model, coefficient, items, group)
+    if isinstance(design, GroupDesign) and design.band_choice is not None:
+        # the final fit in the band the search chose from every candidate's regressor (a band
+        # re-chosen from the selected ones alone could differ from the one the terms were selected in)
+        final = GroupDesign(new_model, coefficient, items, band_hz=design.band_hz)
+        final.band_choice = design.band_choice
+        result = est.fit(new_model, coefficient, final, group)
+    else:
+        result = est.fit(new_model, coefficient, items, group)
     pf = {t: sf.term_f(cur, t) for t in selected if t in sf.local}
     for s in steps:
         log.info("stepwise %s: %s %s (stat %.4g, F %.2f%%)", coefficient, s.action, s.term, s.statistic, s.F)

@@ -134,6 +134,8 @@ def propagate_calibration(
     # the refits need the values only: the colored-residual correction changes the σ, not them
     quick = copy.copy(est)
     quick.colored_residuals = False
+    if quick.band_hz == "auto":  # the refits in the band the fit chose: a re-chosen band is no sensitivity
+        quick.band_hz = result.settings.get("band_hz")
     items: dict[tuple[str, str | None], ManeuverData] = {}
 
     def item(k: int, name: str | None) -> ManeuverData:

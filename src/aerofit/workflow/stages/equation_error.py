@@ -1,11 +1,12 @@
 """Equation error over the campaign's analysis groups: the base model on each axis's base group,
 frozen, then the configuration increments on the axis's other groups (names ending ``-lon`` /
-``-lat``).  Stores every fit and the model ``NAME-ee``."""
+``-lat``).  Stores every fit and the model ``NAME-ee``.  The band is the campaign's
+``[estimation] band_hz`` where given, else chosen per fit from the data (``"auto"``)."""
 
 from __future__ import annotations
 
 import logging
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -51,10 +52,14 @@ def run(ws: Workspace, model: AeroModel, options: EquationErrorStageOptions) -> 
     from ...estimate.equation_error.regression import EquationError
     from ..models import group_data
 
+    # the band: as the campaign gives it, else chosen per fit from the data's noise spectrum
+    # (EquationError(band_hz="auto")); every frequency biases the rate and control derivatives
+    # on noisy records
+    band: float | Literal["auto"] = options.band_hz if options.band_hz is not None else "auto"
     groups = {ax: groups_of_axis(ws, ax, options) for ax in AXES}
     all_ids = sorted({i for gs in groups.values() for g in gs for i in estimation_ids(ws, g, options)})
     fp = fingerprint("equation_error", ws.data_state(all_ids, RECONSTRUCTED), model.to_dict(), groups,
-                     list(options.uncertainty), options.band_hz)
+                     list(options.uncertainty), band)
     name = model_name(ws.campaign)
 
     def body(run_id: str) -> dict[str, Any]:
@@ -68,7 +73,7 @@ def run(ws: Workspace, model: AeroModel, options: EquationErrorStageOptions) -> 
                     data[g] = group_data(ws.db, current, g, coefs, aircraft=ws.aircraft, maneuvers=ms)
                     fitted[g] = ms
             # samples left non-finite by long dropout gaps are dropped (and counted), not fitted
-            est = EquationError(drop_nonfinite=True, band_hz=options.band_hz)
+            est = EquationError(drop_nonfinite=True, band_hz=band)
             wf = fit_groups(current, data, base_group=groups[ax][0], coefficients=list(coefs), estimator=est)
             if "calibration" in options.uncertainty:
                 from .. import calibrations as wcal
