@@ -186,8 +186,11 @@ def cmd_export(args: argparse.Namespace) -> int:
     import numpy as np
 
     from ..aero.export import export_daveml, export_jsbsim, export_tables, tabulate
+    from ..aero.export.provenance import counts, term_provenance
 
     model = load_model(args.model, args.db)
+    fits = stored_fits(args.model, args.db)
+    prov = term_provenance(model, fits)
     empty = [c for c in model.coefficients if not model.terms_of(c)]
     if empty and not args.allow_empty:
         raise ModelSpecError(f"model {model.name!r} ({args.model}) has no terms for {', '.join(empty)}: the export "
@@ -197,7 +200,7 @@ def cmd_export(args: argparse.Namespace) -> int:
         log.warning("export: %s written as 0 (no terms in model %r; --allow-empty)", ", ".join(empty), model.name)
     stem = re.sub(r"[^A-Za-z0-9_.-]", "_", model.name)
     if args.format == "daveml":
-        out = export_daveml(model, args.out or f"{stem}.dml", resample=args.resample)
+        out = export_daveml(model, args.out or f"{stem}.dml", resample=args.resample, fits=fits)
     elif args.format == "csv":
         out = export_tables(model, args.out or f"{stem}-tables", resample=args.resample)
     elif args.aircraft:
@@ -212,18 +215,54 @@ def cmd_export(args: argparse.Namespace) -> int:
             with Database.open(args.db) as db:
                 ac = db.aircraft(args.aircraft)
         out = write_jsbsim_aircraft(model, ac, args.out or f"{stem}-jsbsim", stem, frame=args.frame,
-                                    resample=args.resample)
+                                    resample=args.resample, fits=fits)
     else:
-        out = export_jsbsim(model, args.out or f"{stem}-aero.xml", frame=args.frame, resample=args.resample)
+        out = export_jsbsim(model, args.out or f"{stem}-aero.xml", frame=args.frame, resample=args.resample,
+                            fits=fits)
     res = [t for t in tabulate(model, args.resample) if t.resampled]
     worst = max((t.max_resample_error for t in res), default=0.0)
     console.print(f"model {model.name!r} ({len(model.terms)} terms) exported as {args.format} to {out}")
     if res:
         console.print(f"  {len(res)} cubic-spline terms resampled onto linear tables; largest error {worst:.3g}")
+    n = counts(prov)
+    kinds = sorted({p.std_kind for p in prov.values() if p.std_kind})
+    console.print(f"  terms: {n['fitted']} fitted (1σ written{', ' + ' and '.join(kinds) if kinds else ''}), "
+                  f"{n['held']} held at given values, {n['blended']} blended, {n['not_estimated']} never estimated")
+    never = [k for k, p in prov.items() if p.status == "not_estimated"]
+    if never:
+        log.warning("export: %d terms of model %r were never estimated (%s): written at their given values, "
+                    "marked so in the file", len(never), model.name,
+                    ", ".join(never[:8]) + (", ..." if len(never) > 8 else ""))
     fixed = sum(1 for t in model.terms if t.fixed)
     write_json(args.json, {"format": args.format, "model": model.name, "path": str(out), "n_terms": len(model.terms),
                            # what was estimated, what was held (fixed: a-priori or baseline values), what is absent
                            "n_estimated_terms": len(model.terms) - fixed, "n_fixed_terms": fixed,
                            "empty_coefficients": empty,
-                           "resampled_terms": [t.name for t in res], "max_resample_error": float(np.float64(worst))})
+                           "resampled_terms": [t.name for t in res], "max_resample_error": float(np.float64(worst)),
+                           # additive: per term fitted / held / blended / never estimated, with the σ written
+                           "terms": {k: p.to_dict() for k, p in prov.items()},
+                           "n_fitted_terms": n["fitted"], "n_held_terms": n["held"],
+                           "n_blended_terms": n["blended"], "n_never_estimated_terms": n["not_estimated"]})
     return 0
+
+
+def stored_fits(spec: str, db_path: str) -> dict[str, Any]:
+    """The fits stored with the model *spec* (``{coefficient: fit JSON}``): a model record's
+    ``fits``, or those of a model-record JSON file (``{"model": ..., "fits": ...}``); {} for a
+    model file without them (TOML, DAVE-ML, a plain model JSON)."""
+    path = Path(spec)
+    if path.is_file():
+        if path.suffix.lower() != ".json":
+            return {}
+        try:
+            doc = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError):
+            return {}
+        fits = doc.get("fits") if isinstance(doc, dict) else None
+        return dict(fits) if isinstance(fits, dict) else {}
+    from ..store.database import Database
+
+    with Database.open(db_path) as db:
+        payload = db.find_model(spec).payload
+    fits = payload.get("fits") if isinstance(payload, dict) else None
+    return dict(fits) if isinstance(fits, dict) else {}

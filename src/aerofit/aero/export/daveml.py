@@ -112,6 +112,19 @@ def _condition_ml(c: Condition) -> ET.Element:
     return _m("piecewise", _m("piece", _cn(1.0), test), _m("otherwise", _cn(0.0)))
 
 
+def _data_table(arr: np.ndarray) -> ET.Element:
+    rows = arr.reshape(1, -1) if arr.ndim <= 1 else arr.reshape(arr.shape[0], -1)
+    return _m("dataTable", text="\n" + ",\n".join(", ".join(_num(x) for x in r) for r in rows) + "\n")
+
+
+def _uncertainty(bounds: ET.Element) -> ET.Element:
+    """DAVE-ML 2.0 ``uncertainty``: an additive normal distribution whose *bounds* are its 1σ."""
+    u = ET.Element("uncertainty", {"effect": "additive"})
+    pdf = ET.SubElement(u, "normalPDF", {"numSigmas": "1"})
+    pdf.append(bounds)
+    return u
+
+
 def _unique_id(name: str, used: set[str]) -> str:
     base = _ID_RE.sub("_", name) or "v"
     if base[0].isdigit():
@@ -171,6 +184,7 @@ def export_daveml(
     author: str = "aerofit",
     organization: str = "",
     description: str = "",
+    fits: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> Path:
     """Write *model* as a DAVE-ML 2.0 (AIAA S-119) file.
 
@@ -183,13 +197,24 @@ def export_daveml(
     check_cases : number of ``staticShot`` check cases (aerofit's own evaluation; 0 for none)
     seed : random seed of the check-case inputs
     author, organization, description : ``fileHeader`` content
+    fits : the fits stored with the model (a model record's ``fits``, ``{coefficient: fit
+        JSON}``): each term's description then says whether it was fitted, held or never
+        estimated (:func:`aerofit.aero.export.provenance.term_provenance`), and a fitted term's
+        standard errors are written as DAVE-ML ``uncertainty`` (1σ ``normalPDF``, additive):
+        in the ``variableDef`` of a constant, in the ``griddedTableDef`` of a linear table (one
+        σ per table point, a ``dataTable`` in ``bounds``).  σ total (calibration included) where
+        the fit has it, and the description says which.  Without fits, every term not fixed in
+        the model is said to be never estimated.
 
     Returns
     -------
     Path of the written file.
     """
+    from .provenance import counts, term_provenance
+
     path = Path(path)
     tables = tabulate(model, resample)
+    prov = term_provenance(model, fits)
     root = ET.Element("DAVEfunc", {"xmlns": DAVEML_NS})
     hdr = ET.SubElement(root, "fileHeader", {"name": model.name})
     ET.SubElement(hdr, "author", {"name": author, **({"org": organization} if organization else {})})
@@ -208,6 +233,12 @@ def export_daveml(
         worst = max(t.max_resample_error for t in tables)
         desc += (f"\n{n_res} cubic-spline terms were resampled onto linear tables (resample={resample}); "
                  f"largest resampling error {worst:.3g}.")
+    n = counts(prov)
+    desc += (f"\nTerms: {n['fitted']} fitted (with 1-sigma uncertainty), {n['held']} held at given values, "
+             f"{n['blended']} blended, {n['not_estimated']} never estimated.")
+    empty = [c for c in model.coefficients if not model.terms_of(c)]
+    if empty:
+        desc += f"\nNo terms (written as 0, never estimated): {', '.join(empty)}."
     ET.SubElement(hdr, "description").text = desc  # S-119 fileHeader: author+, creationDate, fileVersion?, description?
 
     used_ids: set[str] = set(VARIABLES) | set(model.coefficients)
@@ -231,14 +262,21 @@ def export_daveml(
             text += "; applies when " + ", ".join(f"{c.key} in {list(c.values)} ({c.variable})" for c in tt.conditions)
         if tt.resampled:
             text += f"; resampled from a cubic spline (max error {tt.max_resample_error:.3g})"
-        ET.SubElement(vd, "description").text = text
+        pv = prov[tt.name]
+        text += f". {pv.describe()}"
+        if pv.std is not None and tt.resampled:
+            text += " (the σ are the spline's, not written for the resampled table)"
+        ET.SubElement(vd, "description").text = f"{text}. {pv.tag()}"
+        if pv.std is not None and not tt.dims:
+            vd.append(_uncertainty(_m("bounds", text=_num(float(pv.std[0])))))
 
     axis_of = {"CL": "stability", "CD": "stability", "CY": "body", "CX": "body", "CZ": "body", "Cm": "body",
                "Cl": model.moment_axes, "Cn": model.moment_axes}
     for coef in model.coefficients:
         vd = ET.SubElement(root, "variableDef", {"name": coef, "varID": coef, "units": "nd",
                                                   "axisSystem": axis_of[coef]})
-        ET.SubElement(vd, "description").text = COEFFICIENT_DESCRIPTIONS[coef]
+        ET.SubElement(vd, "description").text = COEFFICIENT_DESCRIPTIONS[coef] + (
+            "" if model.terms_of(coef) else "; no terms in the model: written as 0, never estimated")
         parts = []
         for tt in tables:
             if tt.coefficient != coef:
@@ -278,8 +316,10 @@ def export_daveml(
         for v, g in tt.dims:
             ET.SubElement(refs, "bpRef", {"bpID": bp_ids[(v, tuple(float(x) for x in g))]})
         arr = np.asarray(tt.values, float)
-        rows = arr.reshape(1, -1) if arr.ndim == 1 else arr
-        ET.SubElement(gt, "dataTable").text = "\n" + ",\n".join(", ".join(_num(x) for x in r) for r in rows) + "\n"
+        pv = prov[tt.name]
+        if pv.std is not None and not tt.resampled:  # one σ per table point, in the table's order
+            gt.append(_uncertainty(_m("bounds", _data_table(np.asarray(pv.std, float).reshape(arr.shape)))))
+        gt.append(_data_table(arr))
     for tt in tables:
         if not tt.dims:
             continue
@@ -381,6 +421,9 @@ class _Reader:
         self.bps: dict[str, np.ndarray] = {}
         self.gts: dict[str, tuple[list[str], np.ndarray]] = {}
         self.funcs: dict[str, tuple[list[tuple[str, np.ndarray]], np.ndarray]] = {}
+        #: 1σ of each table point (griddedTableDef uncertainty), by gtID and by function output varID
+        self.gt_std: dict[str, np.ndarray] = {}
+        self.func_std: dict[str, np.ndarray] = {}
         self.header = root.find("fileHeader")
         for el in root:
             tag = el.tag
@@ -435,7 +478,35 @@ class _Reader:
         shape = tuple(self.bps[b].size for b in ids)
         if data.size != int(np.prod(shape)):
             raise self._err(f"griddedTableDef {name!r}: {data.size} values, breakpoints need {shape} = {int(np.prod(shape))}")
+        std = self.uncertainty(el, f"griddedTableDef {name!r}")
+        if std is not None:
+            if std.size != data.size:
+                raise self._err(f"griddedTableDef {name!r}: {std.size} uncertainty bounds for {data.size} table values")
+            self.gt_std[name] = std.reshape(shape)
         return ids, data.reshape(shape)
+
+    def uncertainty(self, el: ET.Element, what: str) -> np.ndarray | None:
+        """The 1σ of an additive ``normalPDF`` uncertainty of *el* (bounds / numSigmas); None if absent
+        or of another kind (logged)."""
+        u = el.find("uncertainty")
+        if u is None:
+            return None
+        pdf = u.find("normalPDF")
+        if pdf is None or u.get("effect", "additive") != "additive":
+            log.info("%s: %s: uncertainty other than an additive normalPDF not read", self.where, what)
+            return None
+        b = pdf.find("bounds")
+        if b is None:
+            raise self._err(f"{what}: normalPDF without bounds")
+        table = b.find("dataTable")
+        vals = self._numbers(table if table is not None else b, f"{what} uncertainty bounds")
+        try:
+            k = float(pdf.get("numSigmas", "1"))
+        except ValueError:
+            raise self._err(f"{what}: numSigmas {pdf.get('numSigmas')!r} is not a number") from None
+        if not (math.isfinite(k) and k > 0):
+            raise self._err(f"{what}: numSigmas must be positive, got {k!r}")
+        return np.abs(vals) / k
 
     def _function(self, fn: ET.Element) -> None:
         name = fn.get("name", "?")
@@ -467,7 +538,10 @@ class _Reader:
             gt = fd.find("griddedTableDef")
             if gt is None:
                 raise self._err(f"function {name!r}: only gridded tables are supported (no griddedTableRef/Def)")
+            gid = gt.get("gtID") or gt.get("name") or "?"
             ids, data = self._gridded(gt)
+        if gid in self.gt_std:
+            self.func_std[dv] = self.gt_std[gid]
         if len(ivs) != len(ids):
             raise self._err(f"function {name!r}: {len(ivs)} independentVarRef for a {len(ids)}-D table")
         dims = []
@@ -744,6 +818,10 @@ def _term_from_factors(rd: _Reader, coef: str, factors: tuple[Factor, ...], poly
     while name in used:
         name, i = f"{label}_{i}", i + 1
     used.add(name)
+    # the σ scale as the values: a table's σ by every constant factor; a constant's own σ by the others
+    others = scale if tables else math.prod(float(rd.vars[p[1]].get("initialValue", "0")) for p in params[1:])
+    info = _provenance_info(rd, tables[0][1] if tables else (params[0][1] if params else None),
+                            bool(tables), abs(others * k))
     if tables:
         dims, data = rd.funcs[tables[0][1]]
         if len(dims) > 2:
@@ -759,8 +837,28 @@ def _term_from_factors(rd: _Reader, coef: str, factors: tuple[Factor, ...], poly
             raise rd._err(f"table {tables[0][1]!r}: the same variable twice")
         value: Any = [float(x) * scale * k for x in np.asarray(data).ravel()] if (scale * k != 1.0) else \
             [float(x) for x in np.asarray(data).ravel()]
-        return make_term(name, coef, reg, spline=spline, value=value, when=when or None)
-    return make_term(name, coef, reg, value=scale * k, when=when or None)
+        return make_term(name, coef, reg, spline=spline, value=value, when=when or None, info=info)
+    return make_term(name, coef, reg, value=scale * k, when=when or None, info=info)
+
+
+def _provenance_info(rd: _Reader, vid: str | None, table: bool, scale: float) -> dict[str, Any] | None:
+    """``{"provenance": {...}}`` for a term read from *vid*: the status the file's description tags
+    (written by :func:`export_daveml`) and the 1σ of its ``uncertainty`` (scaled as the values are)."""
+    from .provenance import parse_tag
+
+    if vid is None or vid not in rd.vars:
+        return None
+    el = rd.vars[vid]
+    tag = parse_tag(el.findtext("description") or "")
+    std = rd.func_std.get(vid) if table else rd.uncertainty(el, f"variableDef {vid!r}")
+    if not tag and std is None:
+        return None
+    pv: dict[str, Any] = {"status": tag.get("status", "fitted"), "source": f"as read from {Path(rd.where).name}"}
+    if std is not None:
+        flat = [float(x) * scale for x in np.asarray(std).ravel()]
+        pv["std"] = flat[0] if not table else flat
+        pv["std_kind"] = tag.get("std_kind", "std")
+    return {"provenance": pv}
 
 
 def _mono_text(mono: Monomial) -> str:

@@ -36,7 +36,7 @@ import re
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -134,6 +134,11 @@ def _derived(v: str) -> ET.Element:
     raise ModelSpecError(f"no JSBSim property for aerofit variable {v!r}; give one in properties={{{v!r}: ...}}")
 
 
+def _comment(text: str) -> str:
+    """*text* as XML comment content (no ``--``, padded)."""
+    return " " + re.sub(r"-(?=-)", "- ", text) + " "
+
+
 def _prop_name(name: str, used: set[str]) -> str:
     base = _PROP_RE.sub("_", name)
     out, i = base, 2
@@ -190,6 +195,7 @@ def export_jsbsim(
     properties: Mapping[str, str] | None = None,
     resample: int = 4,
     name: str | None = None,
+    fits: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> Path:
     """Write *model* as a JSBSim ``<aerodynamics>`` XML file (see the module docstring).
 
@@ -201,6 +207,11 @@ def export_jsbsim(
     properties : aerofit variable -> JSBSim property, overriding :data:`DEFAULT_PROPERTIES` (and the
         derived definitions, e.g. ``{"da": "fcs/aileron-pos-rad"}``)
     name : the aerodynamics element's name attribute
+    fits : the fits stored with the model (``{coefficient: fit JSON}``, a model record's
+        ``fits``): each term function is preceded by an XML comment saying whether it was
+        fitted (with its 1σ, σ total where the fit has it), held or never estimated
+        (:func:`aerofit.aero.export.provenance.term_provenance`), and its description ends
+        with the status; JSBSim has no uncertainty element, so the σ are comments only
 
     Returns
     -------
@@ -208,8 +219,11 @@ def export_jsbsim(
     """
     if frame not in ("wind", "stability"):
         raise ModelSpecError(f"frame must be 'wind' or 'stability', got {frame!r}")
+    from .provenance import counts, term_provenance
+
     path = Path(path)
     tables = tabulate(model, resample)
+    prov = term_provenance(model, fits)
     user = dict(properties or {})
     for k in user:
         if k not in VARIABLES:
@@ -219,6 +233,12 @@ def export_jsbsim(
     root.append(ET.Comment(
         f" aerofit export of model {model.name!r} (force axes {model.force_axes}, moment axes {model.moment_axes}). "
         "Coefficient = sum of term functions aero/coefficient/<term>; tables clamp at their ends. "))
+    n = counts(prov)
+    empty = [c for c in model.coefficients if not model.terms_of(c)]
+    root.append(ET.Comment(_comment(
+        f"terms: {n['fitted']} fitted (1-sigma in the comment before each), {n['held']} held at given values, "
+        f"{n['blended']} blended, {n['not_estimated']} never estimated"
+        + (f"; no terms, written as 0 and never estimated: {', '.join(empty)}" if empty else ""))))
     src: dict[str, str] = {}
     declared = []
     for v in needed:
@@ -255,9 +275,19 @@ def export_jsbsim(
         desc = f"{tt.coefficient} term {tt.name}: x {tt.regressor}"
         if tt.resampled:
             desc += f" (cubic spline resampled, max error {tt.max_resample_error:.3g})"
+        pv = prov[tt.name]
+        desc += f" [{pv.status}]"
+        note = f"{tt.name}: {pv.describe()}"
+        if pv.std is not None and pv.std.size > 1:
+            note += "; sigma per table point (C order, as the table): " + ", ".join(f"{x:.6g}" for x in pv.std)
+        if pv.std is not None and tt.resampled:
+            note += " (the spline's knot values; the table is resampled from them)"
+        root.append(ET.Comment(_comment(note)))
         root.append(_el("function", _el("description", text=desc), _product(*factors), name=pname))
     for coef in model.coefficients:
         parts = [_prop(term_prop[t.name]) for t in tables if t.coefficient == coef]
+        if not parts:
+            root.append(ET.Comment(_comment(f"{coef}: no terms in the model: written as 0, never estimated")))
         root.append(_el("function", _el("description", text=COEFFICIENT_DESCRIPTIONS[coef]), _sum(*parts),
                         name=f"aero/coefficient/{coef}"))
 
@@ -307,13 +337,15 @@ def write_jsbsim_aircraft(
     frame: Literal["wind", "stability"] = "wind",
     properties: Mapping[str, str] | None = None,
     resample: int = 4,
+    fits: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> Path:
     """A minimal, loadable JSBSim aircraft (no engines, three plain ground contacts) flying *model*.
 
     Writes ``directory/aircraft/<name>/<name>.xml`` (metrics, mass balance from the aerofit
     :class:`~aerofit.aircraft.Aircraft` at *fuel_mass*, AERORP at the reference point) and the
     aerodynamics file beside it; returns the aircraft directory's parent (JSBSim root).
-    Structural frame = body frame with x and z reversed (JSBSim: x aft, z up).
+    Structural frame = body frame with x and z reversed (JSBSim: x aft, z up).  *fits* as
+    :func:`export_jsbsim`'s.
     """
     from ...aircraft import Aircraft
 
@@ -322,7 +354,7 @@ def write_jsbsim_aircraft(
     root_dir = Path(directory)
     ac_dir = root_dir / "aircraft" / name
     ac_dir.mkdir(parents=True, exist_ok=True)
-    export_jsbsim(model, ac_dir / "aero.xml", frame=frame, properties=properties, resample=resample)
+    export_jsbsim(model, ac_dir / "aero.xml", frame=frame, properties=properties, resample=resample, fits=fits)
     g = aircraft.geometry
     mp = aircraft.mass.properties(fuel_mass)
     cg = np.asarray(mp.cg, float).reshape(3)
