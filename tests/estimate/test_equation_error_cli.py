@@ -104,6 +104,16 @@ def test_fit_ee_base_then_frozen_increments(db, capsys):
         from aerofit.aero import AeroModel
 
         AeroModel.from_dict(payload["model"])  # usable by the simulation
+    # the export of the stored record says what its fit estimated, with the fit's σ, and what it held
+    js = db / "export.json"
+    assert main(["--db", dbp, "-q", "export", "--format", "jsbsim", "--model", "final", "--allow-empty",
+                 "--out", str(db / "aero.xml"), "--json", str(js)]) == 0
+    terms = json.loads(js.read_text())["terms"]
+    assert terms["Cl_da"]["status"] == "held"  # frozen from the base model
+    assert terms["dCl_da_F25"] == {"coefficient": "Cl", "status": "fitted", "std_kind": "std",
+                                   "std": r2["parameters"]["dCl_da_F25"]["std"],
+                                   "source": "equation_error on group TOGD-lat"}
+    assert f"{r2['parameters']['dCl_da_F25']['std']:.6g}" in (db / "aero.xml").read_text()
 
 
 def test_fit_ee_errors_name_the_problem(db, capsys):
