@@ -131,6 +131,7 @@ def test_the_chosen_band_is_in_the_json_and_the_summary() -> None:
     assert ext["settings"]["band_hz"] == pytest.approx(r.settings["band_hz"]) and ext["settings"]["band_rule"] == "auto"
     text = r.summary()
     assert f"below {r.settings['band_hz']:.3g} Hz, chosen from the noise spectrum" in text
+    assert f"below {r.settings['band_hz']:.3g} Hz, chosen from the noise spectrum" in r._repr_html_()
     # an explicit band and none are said too, and only the automatic one adds fields
     given = EquationError(band_hz=1.5).fit(model(), "Cm", data)
     assert "band" not in given.to_dict() and "band_rule" not in given.settings

@@ -50,8 +50,9 @@ from ...preprocess.smoothing import wiener_weights
 
 #: The band as a fraction of the lowest noise edge.
 EDGE_FRACTION = 0.5
-#: The lowest band chosen [Hz] (below the short-period and Dutch-roll frequencies of a
-#: transport-class aircraft, so they stay in the fit).
+#: The lowest band chosen [Hz]: a floor, so that a signal of pure noise cannot take the band to
+#: zero.  A band this low already passes a 0.5 Hz short period at 4 % only; a fit clipped to it
+#: says so (``clipped = "min"``), and its maneuvers are too noisy for the band-limited fit.
 MIN_BAND_HZ = 0.3
 #: The highest band chosen, as a fraction of the Nyquist frequency.
 MAX_NYQUIST_FRACTION = 0.4

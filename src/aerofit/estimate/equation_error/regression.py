@@ -518,7 +518,8 @@ class EquationErrorResult:
         left = len(self.names) - len(rows)
         stats = [("group", self.group or "?"), ("maneuvers", len(self.maneuvers)), ("samples", int(self.n_samples)),
                  fit_statistics("fit", self.fit), ("rank", f"{self.rank} of {int(self.estimated.sum())}"),
-                 ("σ̂ (residual)", float(self.sigma)), ("PSE", float(self.pse)), ("status", self.message)]
+                 ("σ̂ (residual)", float(self.sigma)), ("PSE", float(self.pse)), ("band", self.band_text()),
+                 ("status", self.message)]
         return result_html(f"{self.coefficient}: equation error", ["parameter", "value ± σ", *(["σ total"] if total else [])],
                            rows, stats, f"{left} held or without data, not shown" if left else "")
 
