@@ -182,3 +182,23 @@ def test_export_command_json_says_what_was_fitted(tmp_path: Path, fitted) -> Non
     assert res["terms"]["Cm_dH"]["status"] == "held" and res["terms"]["CL_0"]["status"] == "not_estimated"
     assert (res["n_fitted_terms"], res["n_held_terms"], res["n_never_estimated_terms"]) == (3, 1, 1)
     assert term_provenance(model, fits)["Cm_q"].std_kind == "std"
+
+
+def test_a_blended_model_says_which_terms_hold_identified_values() -> None:
+    """The blend of the S-3B baseline with the truth's lateral-directional moments identified:
+    a blended term with identified terms in it is ``blended``, one without is the baseline's."""
+    from dataclasses import replace
+
+    from aerofit.aero.blend import blend
+    from aerofit.campaign import s3b
+
+    d = np.pi / 180
+    truth = s3b.truth_model()
+    env = {"alpha": [-2 * d, 12 * d], "mach": [0.23, 0.6]}
+    ident = AeroModel([replace(t, info={**t.info, "envelope": env}) for t in truth.terms
+                       if not t.fixed and t.coefficient in ("Cl", "Cn")], truth.force_axes, truth.moment_axes, "ident")
+    prov = term_provenance(blend(s3b.baseline_model(), ident, {"alpha": 2 * d, "mach": 0.04}).model)
+    assert prov["Cl_da"].status == "blended" and "identified Cl_da inside the envelope" in prov["Cl_da"].source
+    assert prov["CL_basic"].status == "held" and "the baseline's CL_basic" in prov["CL_basic"].source
+    assert all(p.std is None for p in prov.values())
+    assert {p.status for k, p in prov.items() if k.startswith(("CL", "CD", "CY", "Cm"))} == {"held"}

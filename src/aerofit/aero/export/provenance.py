@@ -18,8 +18,9 @@ classifies every term of a model from the fits stored with it (a model record's 
     no stored fit estimated it: the model was exported without fits (a model file), the fit
     did not include it, or the fit had no data for it (σ 0, left at its starting value).
 ``blended``
-    a term of a blended model (:mod:`aerofit.aero.blend`): identified terms inside their
-    envelope, baseline terms outside; a blend carries no σ.
+    a term of a blended model (:mod:`aerofit.aero.blend`) with identified terms in it: those
+    inside their envelope, the baseline's outside; a blend carries no σ.  A blended term with
+    nothing identified in it is the baseline's everywhere: ``held``.
 
 A model read from a DAVE-ML file written here keeps what the file said in
 ``Term.info["provenance"]`` (``status``, ``std``, ``std_kind``), so a re-export writes it again.
@@ -139,9 +140,15 @@ def term_provenance(model: AeroModel, fits: Mapping[str, Mapping[str, Any]] | No
             got = _from_info(t)
         if got is None and isinstance(t.info.get("blend"), Mapping):
             b = t.info["blend"]
-            got = TermProvenance(t.name, t.coefficient, "blended", None, None,
-                                 f"identified {', '.join(b.get('identified_terms') or []) or 'none'} inside the "
-                                 f"envelope, baseline {', '.join(b.get('baseline_terms') or []) or 'none'} outside")
+            ident, based = b.get("identified_terms") or [], b.get("baseline_terms") or []
+            if ident:
+                got = TermProvenance(t.name, t.coefficient, "blended", None, None,
+                                     f"identified {', '.join(ident)} inside the envelope, baseline "
+                                     f"{', '.join(based) or 'none'} outside")
+            else:  # nothing identified for it: the baseline's value everywhere
+                got = TermProvenance(t.name, t.coefficient, "held", None, None,
+                                     f"the baseline's {', '.join(based) or 'value'}: nothing identified for it "
+                                     "in the blend")
         if got is None:
             got = TermProvenance(t.name, t.coefficient, "not_estimated", None, None,
                                  "no fit stored with the model covers it")
