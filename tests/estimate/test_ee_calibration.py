@@ -125,3 +125,32 @@ def test_workflow_propagation_and_what_it_refuses(aircraft, case):  # noqa: F811
         propagate_calibration(res, [used], {"cal": pre}, {"cal": dataclasses.replace(cal, success=False)}, aircraft)
     with pytest.raises(EstimationError, match="no preprocessed revision"):
         propagate_calibration(res, [used], {}, {"cal": cal}, aircraft)
+
+
+def test_an_automatic_band_is_held_for_the_refits(aircraft, case, monkeypatch):  # noqa: F811
+    """A fit in the band chosen from the data is propagated in that band: each refit with a
+    calibration parameter moved uses the band the fit chose, not a band chosen again (a band that
+    moved between refits would enter the finite-difference sensitivity).  The closed form of the
+    k_β column holds in any fixed band: the band filter is linear, so a rescaled β column still
+    rescales Cl_β alone."""
+    pre, cal, used, _, _ = case
+    est = EquationError(band_hz="auto")
+    res = est.fit(cl_model(), "Cl", maneuver_data([used], cl_model(), "Cl", b=aircraft.geometry.b,
+                                                  cbar=aircraft.geometry.cbar), "G")
+    band = res.settings["band_hz"]
+    assert res.settings["band_rule"] == "auto" and isinstance(band, float)
+    seen = []
+    fit = EquationError.fit
+
+    def spy(self, *a, **k):
+        seen.append(self.band_hz)
+        return fit(self, *a, **k)
+
+    monkeypatch.setattr(EquationError, "fit", spy)
+    out = propagate_calibration(res, [used], {"cal": pre}, {"cal": cal}, aircraft, estimator=est)
+    assert len(seen) >= 3 and set(seen) == {band}
+    ib = out.names.index("Cl_beta")
+    G = np.asarray(out.calibration["sensitivity"])
+    want = np.zeros(len(out.names))
+    want[ib] = res.values[ib] / (1 + K)
+    np.testing.assert_allclose(G[:, 0], want, atol=1e-9 * abs(res.values[ib]))
