@@ -251,3 +251,13 @@ def test_fit_ee_says_the_model_axes_in_its_summary_and_json(db, capsys):
     assert rc == 0 and "band: every frequency (--band-hz none" in capsys.readouterr().out
     res = json.loads(out.read_text())
     assert res["band_hz"] is None and res["bands"] == {"Cl": None} and "band" not in res["results"][0]
+
+
+def test_band_option_words_and_what_a_campaign_takes(db, capsys):
+    dbp, model = str(db / "db"), str(db / "model.toml")
+    with pytest.raises(SystemExit):
+        main(["--db", dbp, "fit-ee", model, "--group", "CCGU-lat", "--band-hz", "automatic"])
+    assert "expected a frequency in Hz, 'auto' or 'none'" in capsys.readouterr().err
+    # a campaign's band is a frequency or the automatic one: every frequency cannot be asked for there
+    assert main(["--db", dbp, "fit-ee", model, "--campaign", "c", "--band-hz", "none"]) == 1
+    assert "--band-hz none with --campaign" in capsys.readouterr().err
