@@ -258,6 +258,9 @@ def test_band_option_words_and_what_a_campaign_takes(db, capsys):
     with pytest.raises(SystemExit):
         main(["--db", dbp, "fit-ee", model, "--group", "CCGU-lat", "--band-hz", "automatic"])
     assert "expected a frequency in Hz, 'auto' or 'none'" in capsys.readouterr().err
-    # a campaign's band is a frequency or the automatic one: every frequency cannot be asked for there
-    assert main(["--db", dbp, "fit-ee", model, "--campaign", "c", "--band-hz", "none"]) == 1
-    assert "--band-hz none with --campaign" in capsys.readouterr().err
+    # a campaign's band takes the same three forms as the flag
+    from aerofit.workflow.options import EquationErrorStageOptions
+
+    assert [EquationErrorStageOptions.from_dict({"band_hz": b}).band_hz for b in (1.5, "auto", "none")] == \
+        [1.5, "auto", "none"]
+    assert EquationErrorStageOptions.from_dict({}).band_hz is None  # the stage then chooses it (auto)

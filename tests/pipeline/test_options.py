@@ -20,6 +20,7 @@ ROOT = Path(__file__).resolve().parents[2]
     ("preprocess", "max_gap = true\n", "max_gap must be a number, got True"),
     ("reconstruct", 'engine_gyro = "yes"\n', "engine_gyro must be true or false"),
     ("fit-ee", "band_hz = -1\n", "band_hz must be a positive frequency"),
+    ("fit-ee", 'band_hz = "every"\n', 'band_hz must be a positive frequency in Hz, "auto" or "none"'),
     ("fit-oe", "turbulence_draws = 1\n", "turbulence_draws must be an integer >= 2"),
     ("fit-oe", "solver = \"newton\"\n", "solver must be one of"),
     ("blend", "band = 0.03\n", "band must map variables to positive widths"),

@@ -235,10 +235,7 @@ def _campaign_fit(args: argparse.Namespace) -> int:
     refuse_selection(args, "coefficient", "freeze", "stepwise", "solver", "workers", "scheduler", "svd_rtol",
                      "no_colored", "drop_nonfinite", "aircraft", "save", "no_save", "plot")
     kw: dict[str, Any] = {}
-    if args.band_hz == "none":
-        raise EstimationError("--band-hz none with --campaign: the campaign's [estimation] band_hz is a frequency "
-                              "in Hz, or left out for the band chosen from the data (auto)")
-    if args.band_hz not in (None, "auto"):
+    if args.band_hz is not None:
         kw["band_hz"] = args.band_hz
     if args.uncertainty:
         kw["uncertainty"] = list(args.uncertainty)

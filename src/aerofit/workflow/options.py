@@ -85,24 +85,27 @@ class EquationErrorStageOptions:
     holdout_types : maneuver types kept out of estimation and flown in validation only.
     uncertainty : what the standard errors also carry (``std_total``): ``"calibration"``, the
         sensor calibration's covariance propagated through correction and reconstruction.
-    band_hz : fit in the band below this frequency [Hz]; ``None`` fits every frequency.  Below
-        the smoothers' roll-off of the reconstructed coefficients and above the maneuvers'
-        content, the smoothing does not bias the control and rate derivatives.
+    band_hz : fit in the band below this frequency [Hz]; not given (``None``) or ``"auto"``: the
+        band chosen per fit from the data's noise spectrum (``EquationError(band_hz="auto")``);
+        ``"none"``: every frequency.  Below the smoothers' roll-off of the reconstructed
+        coefficients and above the maneuvers' content, the smoothing does not bias the control
+        and rate derivatives.
     """
 
     base_groups: Mapping[str, str] = field(default_factory=lambda: dict(DEFAULT_BASE_GROUPS))
     holdout_types: tuple[str, ...] = DEFAULT_HOLDOUT_TYPES
     uncertainty: tuple[str, ...] = ()
-    band_hz: float | None = None
+    band_hz: float | str | None = None
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], origin: str = "options") -> EquationErrorStageOptions:
         where = f"{origin}: [estimation]"
         check_keys(d, {f.name for f in dataclasses.fields(cls)}, f"[estimation] of {origin}")
         band = d.get("band_hz")
-        if band is not None and not (isinstance(band, (int, float)) and not isinstance(band, bool) and band > 0
-                                     and math.isfinite(band)):
-            raise SchemaError(f"{where} band_hz must be a positive frequency in Hz, got {band!r}")
+        if band is not None and band not in ("auto", "none") and not (
+                isinstance(band, (int, float)) and not isinstance(band, bool) and band > 0 and math.isfinite(band)):
+            raise SchemaError(f"{where} band_hz must be a positive frequency in Hz, \"auto\" or \"none\", "
+                              f"got {band!r}")
         unc = d.get("uncertainty", [])
         if not isinstance(unc, (list, tuple)) or any(u not in UNCERTAINTY_SOURCES_EE for u in unc):
             raise SchemaError(f"{where} uncertainty must be a list of sources from "
@@ -113,7 +116,8 @@ class EquationErrorStageOptions:
             raise SchemaError(f"{where} base_groups must map 'longitudinal' and 'lateral' to group names, got {bg!r}")
         return cls(base_groups={**DEFAULT_BASE_GROUPS, **dict(bg)},
                    holdout_types=_str_tuple(d.get("holdout_types", list(DEFAULT_HOLDOUT_TYPES)), "holdout_types", where),
-                   uncertainty=tuple(unc), band_hz=float(band) if band is not None else None)
+                   uncertainty=tuple(unc),
+                   band_hz=band if band is None or isinstance(band, str) else float(band))
 
     def to_dict(self) -> dict[str, Any]:
         return {"base_groups": dict(self.base_groups), "holdout_types": list(self.holdout_types),

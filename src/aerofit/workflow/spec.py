@@ -92,8 +92,9 @@ class CampaignSpec:
     # calibration's covariance); see EquationErrorStageOptions
     ee_uncertainty: tuple[str, ...] = ()
     # equation error fitted in the band below this frequency [Hz] (EquationError.band_hz): the
-    # reconstruction's smoothing then does not bias the control and rate derivatives
-    ee_band_hz: float | None = None
+    # reconstruction's smoothing then does not bias the control and rate derivatives; None (or
+    # "auto"): chosen per fit from the data's noise spectrum; "none": every frequency
+    ee_band_hz: float | str | None = None
     blend_band: Mapping[str, float] = field(default_factory=lambda: dict(BlendStageOptions().band))
     thrust: str = "recorded"
     calibration_key: str = "block"

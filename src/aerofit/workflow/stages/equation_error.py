@@ -55,7 +55,8 @@ def run(ws: Workspace, model: AeroModel, options: EquationErrorStageOptions) -> 
     # the band: as the campaign gives it, else chosen per fit from the data's noise spectrum
     # (EquationError(band_hz="auto")); every frequency biases the rate and control derivatives
     # on noisy records
-    band: float | Literal["auto"] = options.band_hz if options.band_hz is not None else "auto"
+    band: float | Literal["auto"] | None = (
+        "auto" if options.band_hz in (None, "auto") else None if options.band_hz == "none" else float(options.band_hz))
     groups = {ax: groups_of_axis(ws, ax, options) for ax in AXES}
     all_ids = sorted({i for gs in groups.values() for g in gs for i in estimation_ids(ws, g, options)})
     fp = fingerprint("equation_error", ws.data_state(all_ids, RECONSTRUCTED), model.to_dict(), groups,
