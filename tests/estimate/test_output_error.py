@@ -662,3 +662,23 @@ def test_lateral_two_state_fit_with_measured_sideslip_as_input(aircraft):
             z = (res.value - truth) / res.std
             assert np.all(np.abs(z) < 3.0), z
             assert np.all(np.abs(res.value / truth - 1) < 0.01)
+
+
+def test_a_records_constant_density_is_the_simulations_and_said(aircraft):
+    # A maneuver whose mapping gave a constant air density (loading rho) is flown at it without
+    # being asked (q̄ = ½ρV² at every sample), and the result's message says so; a mix of
+    # maneuvers with and without one is refused.
+    from aerofit.estimate.output_error._sim import AerofitSimProblem
+
+    rho = 0.9
+    man = make_maneuver(linear_model(), aircraft, LON_CONTROLS, LON_OUT, mid="lr", T=6.0)
+    data = man.data.with_channels({"qbar": np.zeros(man.data.n), "V": np.full(man.data.n, 150.0)})
+    with_rho = Maneuver(dataclasses.replace(man.meta, loading={"rho": rho}), data)
+    prob = AerofitSimProblem(linear_model(), [with_rho], aircraft, outputs=["qbar", "V"])
+    out = prob.simulate(prob.theta0[None, :], np.array([0]), None).outputs[0]
+    np.testing.assert_allclose(out[:, 0], 0.5 * rho * out[:, 1] ** 2, rtol=1e-12)
+    assert any("loading rho" in n for n in prob.notes)
+    res = fit_output_error(linear_model(), [with_rho], aircraft, estimate=["Cm_q"], outputs=["q"], cost="wls")
+    assert "loading rho (0.9 kg/m^3)" in res.message
+    with pytest.raises(Exception, match="give a constant air density"):
+        AerofitSimProblem(linear_model(), [with_rho, man], aircraft, outputs=["q"])

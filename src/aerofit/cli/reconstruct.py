@@ -72,7 +72,9 @@ def cmd_reconstruct(args: argparse.Namespace) -> int:
         if r["ok"]:
             c = r["coefficients"]
             frm = r["from"]["stage"] + ("" if r["from"]["stage"] == "calibrate" else " [yellow](uncorrected)[/yellow]")
-            t.add_row(r["maneuver"], frm, str(r["n"]), *(f"{c[k]['mean']:.4f}±{c[k]['std']:.4f}" for k in SHOWN))
+            # a longitudinal-only record has no CY Cl Cn: "-" there
+            t.add_row(r["maneuver"], frm, str(r["n"]),
+                      *(f"{c[k]['mean']:.4f}±{c[k]['std']:.4f}" if k in c else "-" for k in SHOWN))
         else:
             t.add_row(r["maneuver"], "-", "-", f"[red]FAILED[/red] {r['error']}", *([""] * (len(SHOWN) - 1)))
     if not args.quiet:

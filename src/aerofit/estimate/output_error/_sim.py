@@ -159,13 +159,32 @@ class AerofitSimProblem:
         both = set(measured_states) & set(hold_states)
         if both:
             raise EstimationError(f"states {sorted(both)} are both measured and held")
-        if density is not None:
+        self.notes: list[str] = []
+        metas0 = [_as_maneuver(item, i)[2] for i, item in enumerate(maneuvers)]
+        record_rho = [(m.get("loading") or {}).get("rho") for m in metas0]
+        densities: list[float | None] = [None] * len(metas0)
+        if density is None and any(r is not None for r in record_rho):
+            if not all(r is not None for r in record_rho):
+                some = [str(m.get("maneuver_id", i)) for i, (m, r) in enumerate(zip(metas0, record_rho, strict=True))
+                        if r is not None]
+                raise EstimationError(f"maneuvers {some} give a constant air density (loading rho) and the others "
+                                      "do not: fit them apart, or give one density for all")
+            from_records = [float(r) for r in record_rho if r is not None]
+            densities = list(from_records)
+            self.notes.append("constant air density from the records' loading rho "
+                              f"({', '.join(f'{r:.6g}' for r in dict.fromkeys(from_records))} kg/m^3), flown at its "
+                              "ISA density altitude, held")
+        elif density is not None:
+            densities = [density] * len(metas0)
+        if any(d is not None for d in densities):
+            density = densities[0] if density is None else density
             if "h" in measured_states:
                 raise EstimationError("density: a constant density holds the altitude; 'h' cannot also be measured")
             if not (isinstance(density, (int, float)) and math.isfinite(float(density)) and float(density) > 0.0):
                 raise EstimationError(f"density must be a positive number [kg/m^3], got {density!r}")
             hold_states = tuple(dict.fromkeys((*hold_states, "h")))
         self.density = None if density is None else float(density)
+        self._densities = densities
         if initial_values and trim != "none":
             raise EstimationError(f"initial_values are the start of an untrimmed run: use trim='none' (got trim={trim!r})")
         self.model = model
@@ -210,8 +229,9 @@ class AerofitSimProblem:
                 dT = meta.get("isa_delta_T", (meta.get("extra") or {}).get("isa_delta_T"))
                 if dT is not None and math.isfinite(float(dT)):
                     opts_m["delta_T"] = float(dT)
-            if self.density is not None:
-                hist = _at_density_altitude(hist, self.density, float(opts_m.get("delta_T", 0.0)), mid)
+            rho_m = self._densities[i]
+            if rho_m is not None:
+                hist = _at_density_altitude(hist, float(rho_m), float(opts_m.get("delta_T", 0.0)), mid)
                 hists[-1] = hist
             try:
                 inp = build_inputs(aircraft, hist, meta=meta, thrust=thrust, n_avg=n_avg, name=mid, **opts_m)

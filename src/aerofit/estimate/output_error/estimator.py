@@ -806,7 +806,12 @@ class OutputErrorEstimator:
 
         model2 = self.prepare_model(model)
         problem = AerofitSimProblem(model2, maneuvers, aircraft, outputs=self.outputs, **sim_options)
-        return self.fit_problem(problem, model2)
+        result = self.fit_problem(problem, model2)
+        if problem.notes:  # what the set-up took from the records, said with the result
+            from dataclasses import replace
+
+            result = replace(result, message="; ".join([result.message, *problem.notes]))
+        return result
 
     def fit_problem(self, problem: SimulationProblem, model: AeroModel | None = None) -> OutputErrorResult:
         """Fit on any :class:`~aerofit.estimate.output_error.problem.SimulationProblem`.
