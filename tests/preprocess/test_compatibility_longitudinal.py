@@ -107,12 +107,21 @@ def test_without_a_heading_the_along_track_wind_goes_into_the_airspeed_bias() ->
 
 def test_one_heading_cannot_separate_the_horizontal_wind_from_the_airspeed_bias() -> None:
     # the heading recorded: the wind is estimated by default, and a block flown at one heading
-    # cannot give it; the failure says which option runs
+    # cannot give its crosswind (no sideslip to see it).  Without the determinability rule the
+    # calibration fails and says which option runs; with it (the default) the wind component
+    # that dominates the singular direction (w_n: 71 % of the crosswind at heading -1 rad) is
+    # held at zero and named, and the rest is estimated (calm air: the truth is zero)
     ac, _, _, pre = _record(keep=("psi",))
     with pytest.warns(RuntimeWarning, match=r"not identifiable.*w_n, w_e.*flown on different headings: hold it "
                                             r"\(leave w_n, w_e out of the option estimate, or give them in fixed\)"):
-        bad = calibrate([pre], ac, CompatibilityOptions(input_noise=False))
+        bad = calibrate([pre], ac, CompatibilityOptions(input_noise=False, hold_undetermined=False))
     assert not bad.success
+    ruled = calibrate([pre], ac, CompatibilityOptions(input_noise=False))
+    assert ruled.success, ruled.message
+    assert list(ruled.undetermined) == ["w_n"] and ruled.held["w_n"] == 0.0 and "w_n" not in ruled.names
+    assert "condition number inf > max_condition 1e+09" in ruled.undetermined["w_n"]["reason"]
+    assert abs(ruled.value("b_V") - SensorErrors().b_V) < 3 * ruled.std_of("b_V") < 1.0
+    assert abs(ruled.value("w_e")) < 3 * ruled.std_of("w_e") < 1.0
     held = calibrate([pre], ac, CompatibilityOptions(input_noise=False, estimate=tuple(
         k for k in OPTS.estimate if k not in ("w_n", "w_e"))))
     assert held.success, held.message

@@ -150,27 +150,30 @@ class ParameterInfo:
     typical: float  # scale for the solver and finite differences
     description: str
     needs: tuple[str, ...] = ()  # outputs that make it observable (any of)
+    # half-width of the values an instrument (or the air mass) plausibly has, |value| <= plausible:
+    # the scale of the determinability rule (option hold_undetermined); None: not subject to it
+    plausible: float | None = None
 
 
 SENSOR_PARAMETERS: dict[str, ParameterInfo] = {
-    "b_ax": ParameterInfo("m/s**2", 0.05, "x accelerometer bias"),
-    "b_ay": ParameterInfo("m/s**2", 0.05, "y accelerometer bias"),
-    "b_az": ParameterInfo("m/s**2", 0.05, "z accelerometer bias"),
-    "b_p": ParameterInfo("rad/s", 0.002, "roll-rate gyro bias"),
-    "b_q": ParameterInfo("rad/s", 0.002, "pitch-rate gyro bias"),
-    "b_r": ParameterInfo("rad/s", 0.002, "yaw-rate gyro bias"),
-    "k_alpha": ParameterInfo("1", 0.01, "alpha vane scale factor (upwash)", ("alpha_vane",)),
-    "b_alpha": ParameterInfo("rad", 0.005, "alpha vane bias", ("alpha_vane",)),
-    "k_beta": ParameterInfo("1", 0.01, "beta vane scale factor (sidewash)", ("beta_vane",)),
-    "b_beta": ParameterInfo("rad", 0.005, "beta vane bias", ("beta_vane",)),
-    "k_V": ParameterInfo("1", 0.01, "airspeed scale factor", ("V",)),
-    "b_V": ParameterInfo("m/s", 0.5, "airspeed bias", ("V",)),
-    "b_phi": ParameterInfo("rad", 0.003, "roll attitude bias", ("phi",)),
-    "b_theta": ParameterInfo("rad", 0.003, "pitch attitude bias", ("theta",)),
-    "b_psi": ParameterInfo("rad", 0.003, "heading bias", ("psi",)),
-    "w_n": ParameterInfo("m/s", 1.0, "wind toward north", _GROUND),
-    "w_e": ParameterInfo("m/s", 1.0, "wind toward east", _GROUND),
-    "w_d": ParameterInfo("m/s", 1.0, "wind downward", _GROUND),
+    "b_ax": ParameterInfo("m/s**2", 0.05, "x accelerometer bias", plausible=0.5),
+    "b_ay": ParameterInfo("m/s**2", 0.05, "y accelerometer bias", plausible=0.5),
+    "b_az": ParameterInfo("m/s**2", 0.05, "z accelerometer bias", plausible=0.5),
+    "b_p": ParameterInfo("rad/s", 0.002, "roll-rate gyro bias", plausible=0.02),
+    "b_q": ParameterInfo("rad/s", 0.002, "pitch-rate gyro bias", plausible=0.02),
+    "b_r": ParameterInfo("rad/s", 0.002, "yaw-rate gyro bias", plausible=0.02),
+    "k_alpha": ParameterInfo("1", 0.01, "alpha vane scale factor (upwash)", ("alpha_vane",), plausible=0.5),
+    "b_alpha": ParameterInfo("rad", 0.005, "alpha vane bias", ("alpha_vane",), plausible=0.05),
+    "k_beta": ParameterInfo("1", 0.01, "beta vane scale factor (sidewash)", ("beta_vane",), plausible=0.5),
+    "b_beta": ParameterInfo("rad", 0.005, "beta vane bias", ("beta_vane",), plausible=0.05),
+    "k_V": ParameterInfo("1", 0.01, "airspeed scale factor", ("V",), plausible=0.1),
+    "b_V": ParameterInfo("m/s", 0.5, "airspeed bias", ("V",), plausible=3.0),
+    "b_phi": ParameterInfo("rad", 0.003, "roll attitude bias", ("phi",), plausible=0.05),
+    "b_theta": ParameterInfo("rad", 0.003, "pitch attitude bias", ("theta",), plausible=0.05),
+    "b_psi": ParameterInfo("rad", 0.003, "heading bias", ("psi",), plausible=0.05),
+    "w_n": ParameterInfo("m/s", 1.0, "wind toward north", _GROUND, plausible=30.0),
+    "w_e": ParameterInfo("m/s", 1.0, "wind toward east", _GROUND, plausible=30.0),
+    "w_d": ParameterInfo("m/s", 1.0, "wind downward", _GROUND, plausible=5.0),
 }
 IC_PARAMETERS: dict[str, ParameterInfo] = {
     "vn0": ParameterInfo("m/s", 1.0, "initial north ground speed"),
@@ -208,7 +211,7 @@ def parameter_info(name: str) -> ParameterInfo:
     if base.split("@", 1)[0] in WIND_VARIATION_PARAMETERS:
         return WIND_VARIATION_PARAMETERS[base.split("@", 1)[0]]
     if base.startswith("tau_") and base[4:] in OUTPUTS:
-        return ParameterInfo("s", 0.01, f"time skew of {base[4:]}", (base[4:],))
+        return ParameterInfo("s", 0.01, f"time skew of {base[4:]}", (base[4:],), plausible=0.3)
     allowed = list(SENSOR_PARAMETERS) + [f"tau_{o}" for o in OUTPUTS]
     raise SchemaError(f"unknown compatibility parameter {base!r}{suggest(base, allowed)}")
 
@@ -245,7 +248,23 @@ class CompatibilityOptions:
             sequences (the noise levels from the Fourier smoother's residual).
         max_condition : largest condition number of the weighted Jacobian (columns scaled to unit
             length) accepted; above it some parameter combinations are not determined by the data
-            and the calibration fails, naming the parameters of the weakest one.
+            and the calibration fails, naming the parameters of the weakest one (unless
+            *hold_undetermined* holds a parameter of it, below).
+        hold_undetermined : estimate only what the maneuvers determine.  After the fit, an
+            estimated parameter that has a plausible range (:attr:`ParameterInfo.plausible`: the
+            sensor errors, the wind, the time skews) is *not determined* when its standard error
+            exceeds ``determinability × plausible``, or when it dominates (carries at least half
+            of, in units of the plausible ranges) a direction of the covariance whose standard
+            error exceeds that fraction, or, when the scaled Jacobian's condition number exceeds
+            *max_condition*, the weakest direction of the information matrix.  The worst such
+            parameter is held at zero (its null value) and the block refitted, until none is
+            left; each one is named in :attr:`Calibration.undetermined` (standard error,
+            threshold, the estimate it had) and in the notes, and never applied.  Parameters
+            given in *fixed* are never estimated and so never touched.  Off: every listed
+            parameter is estimated and applied however poorly determined.
+        determinability : the fraction of the plausible range above which a standard error means
+            "not determined" (0.5: a uniform prior over ``±plausible`` has a standard deviation of
+            0.58 × plausible, so such an estimate says little more than the prior does).
         g : gravitational acceleration of the kinematic integration [m/s²].
         accel_at : where the accelerometer channels are: ``"imu"`` (moved to the CG with the
             aircraft's ``imu`` location), ``"cg"`` (used as they are), ``"auto"`` (moved unless
@@ -303,6 +322,8 @@ class CompatibilityOptions:
     input_noise: bool = True  # add the effect of accelerometer/gyro noise (errors in the inputs)
     input_noise_draws: int = 100
     max_condition: float = 1e9  # of the weighted Jacobian; above: parameters not identifiable
+    hold_undetermined: bool = True  # hold (at zero) and name what the data do not determine
+    determinability: float = 0.5  # std above this fraction of the plausible range: not determined
     g: float = G0
     accel_at: Literal["auto", "imu", "cg"] = "auto"
     wind_variation: tuple[str, ...] = ()
@@ -322,7 +343,7 @@ class CompatibilityOptions:
             if w not in _WIND:
                 raise SchemaError(f"unknown wind_variation component {w!r}{suggest(w, _WIND)}; allowed: {list(_WIND)}")
         for k in ("wind_knot_spacing", "wind_variation_sigma", "wind_scale_length", "instrument_memory",
-                  "instrument_step", "instrument_slow_spacing"):
+                  "instrument_step", "instrument_slow_spacing", "determinability"):
             v = getattr(self, k)
             if v is None and k in ("wind_scale_length", "instrument_slow_spacing"):
                 continue
@@ -390,6 +411,12 @@ class Calibration:
     values, the statistics NaN, and :func:`apply_calibration` leaves data uncorrected.
     ``names``, ``values``, ``std``, ``cov``, ``success``, ``status`` and ``message`` are the
     shared result vocabulary of :mod:`aerofit.estimate.vocabulary`.
+
+    ``undetermined`` names the parameters the option ``hold_undetermined`` held at zero because
+    the maneuvers did not determine them (they are in ``held`` too, at 0): name → ``reason``,
+    ``estimate`` and ``std`` (the fit that found it, parameter units), ``plausible`` (the range's
+    half-width), ``threshold`` (``determinability × plausible``) and, for a weak direction,
+    ``direction`` (its standard error in plausible-range units, or the condition number).
     """
 
     success: bool
@@ -411,6 +438,8 @@ class Calibration:
     # maneuver id -> {"degree", "knots", "components": {"w_n": {"coefficients", "std"}}}: the
     # within-maneuver wind deviation (option wind_variation), about the block wind
     wind_profiles: dict[str, Any] = field(default_factory=dict)
+    # parameter -> why it was held at zero (option hold_undetermined): see the class docstring
+    undetermined: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         for k in ("values", "std", "std_white", "correlation"):
@@ -494,7 +523,10 @@ class Calibration:
             info = parameter_info(n)
             lines.append(f"  {n:<16} {v: .6g} ± {s:.3g} {info.unit}   {info.description}")
         for n, v in self.held.items():
-            lines.append(f"  {n:<16} {v: .6g} (held)")
+            if n in self.undetermined:
+                lines.append(f"  {n:<16} {v: .6g} (held: not determined, {self.undetermined[n]['reason']})")
+            else:
+                lines.append(f"  {n:<16} {v: .6g} (held)")
         if self.noise_std:
             lines.append("  noise std: " + ", ".join(f"{k}={v:.3g}" for k, v in self.noise_std.items()))
         if self.wind_profiles:
@@ -515,7 +547,7 @@ class Calibration:
                            for n, v, s, w in zip(self.names, self.values, self.std, self.std_white, strict=True)},
             "correlation": self.correlation.tolist(), "held": dict(self.held), "noise_std": dict(self.noise_std),
             "fit": self.fit, "nfev": self.nfev, "cost": self.cost, "notes": list(self.notes), "options": self.options,
-            "wind_profiles": self.wind_profiles,
+            "wind_profiles": self.wind_profiles, "undetermined": {k: dict(v) for k, v in self.undetermined.items()},
             # the shared result vocabulary's keys not above; "status" is left out: the pipeline
             # rejects implausible calibrations by setting "success" in this record afterwards
             **{k: v for k, v in vocabulary_json(self.names, self.values, self.std, self.cov, self.success,
@@ -536,7 +568,8 @@ class Calibration:
                    col("value"), col("std"), col("std_white"), corr, dict(d.get("held", {})),
                    dict(d.get("noise_std", {})), dict(d.get("fit", {})), int(d.get("nfev", 0)),
                    float(d["cost"]) if d.get("cost") is not None else float("nan"), tuple(d.get("notes", ())),
-                   dict(d.get("options", {})), dict(d.get("wind_profiles", {})))
+                   dict(d.get("options", {})), dict(d.get("wind_profiles", {})),
+                   {k: dict(v) for k, v in (d.get("undetermined") or {}).items()})
 
 
 # ------------------------------------------------------------------------------------------
@@ -1327,6 +1360,84 @@ def calibrate(
         return _calibrate(maneuvers, aircraft, options, solver=solver, block=block)
 
 
+def _held_options(opt: CompatibilityOptions, name: str) -> CompatibilityOptions:
+    """*opt* with parameter *name* no longer estimated: held at zero."""
+    skew = name[4:] if name.startswith("tau_") else None
+    return dataclasses.replace(opt, estimate=tuple(n for n in opt.estimate if n != name),
+                               per_maneuver=tuple(n for n in opt.per_maneuver if n != name),
+                               time_skew=tuple(o for o in opt.time_skew if o != skew),
+                               fixed={**opt.fixed, name: 0.0},
+                               initial={k: v for k, v in opt.initial.items() if k != name})
+
+
+def _dominant(names: Sequence[str], direction: np.ndarray) -> tuple[str, float] | None:
+    """The parameter with a plausible range that carries the largest share of *direction* (a
+    vector over *names*), in units of the plausible ranges (``typical`` for the others), and that
+    share; None when no parameter of it has a plausible range."""
+    scale = np.array([parameter_info(n).plausible or parameter_info(n).typical for n in names])
+    z = np.asarray(direction, dtype=float) / scale
+    tot = float(z @ z)
+    ranged = [i for i, n in enumerate(names) if parameter_info(n).plausible is not None]
+    if not ranged or not tot > 0:
+        return None
+    j = max(ranged, key=lambda i: abs(z[i]))
+    return names[j].split("[")[0], float(z[j] ** 2 / tot)
+
+
+def undetermined_parameters(cal: Calibration, fraction: float) -> dict[str, dict[str, Any]]:
+    """The estimated parameters of *cal* its data do not determine (option ``hold_undetermined``):
+    name → description, worst first (the key ``score``: how far beyond the threshold).
+
+    Over the estimated parameters that have a plausible range (the initial states and the
+    wind-deviation splines have none; their uncertainty is marginalised: the covariance's
+    sub-matrix), in units of the ranges: a parameter whose standard error exceeds *fraction*;
+    and, for each eigenvector of that covariance whose standard error exceeds *fraction*, the
+    parameter that carries at least half of it.  A per-maneuver parameter (``b_ax[M01]``) counts
+    as its base name.
+    """
+    idx = [i for i, n in enumerate(cal.names) if parameter_info(n).plausible is not None]
+    if not cal.success or not idx:
+        return {}
+    names = [cal.names[i] for i in idx]
+    r = np.array([float(parameter_info(n).plausible or 1.0) for n in names])
+    C = np.asarray(cal.cov)[np.ix_(idx, idx)] / np.outer(r, r)
+    out: dict[str, dict[str, Any]] = {}
+
+    def add(name: str, i: int, score: float, reason: str, direction: float | None = None) -> None:
+        base = name.split("[")[0]
+        if base in out:  # the standard error's reason stands; a direction adds its std
+            out[base]["score"] = max(out[base]["score"], score)
+            if direction is not None:
+                out[base]["direction"] = float(direction)
+            return
+        d = {"reason": reason, "estimate": float(cal.values[idx[i]]), "std": float(cal.std[idx[i]]),
+             "plausible": float(r[i]), "threshold": float(fraction * r[i]), "score": float(score)}
+        if direction is not None:
+            d["direction"] = float(direction)
+        out[base] = d
+
+    sd = np.sqrt(np.maximum(np.diag(C), 0.0))
+    for i, n in enumerate(names):
+        if sd[i] > fraction:
+            add(n, i, float(sd[i] / fraction),
+                f"std {cal.std[idx[i]]:.3g} > {fraction:g} × plausible range {r[i]:g} = {fraction * r[i]:.3g} "
+                f"{parameter_info(n).unit}")
+    mu, vec = np.linalg.eigh(0.5 * (C + C.T))
+    for k in range(mu.size):
+        s_k = float(np.sqrt(max(mu[k], 0.0)))
+        if not s_k > fraction:
+            continue
+        i = int(np.argmax(np.abs(vec[:, k])))
+        share = float(vec[i, k] ** 2)
+        if share >= 0.5:
+            others = [f"{names[j]} {vec[j, k] * np.sign(vec[i, k]):+.2f}" for j in np.argsort(-np.abs(vec[:, k]))[1:3]
+                      if abs(vec[j, k]) >= 0.1]
+            add(names[i], i, s_k / fraction,
+                f"dominates ({100 * share:.0f} %) a direction of std {s_k:.3g} plausible ranges > {fraction:g}"
+                + (f" (with {', '.join(others)})" if others else ""), s_k)
+    return dict(sorted(out.items(), key=lambda kv: -kv[1]["score"]))
+
+
 def _calibrate(
     maneuvers: Sequence[Maneuver | TimeHistory],
     aircraft: Aircraft,
@@ -1335,7 +1446,49 @@ def _calibrate(
     solver: Solver | None,
     block: str | None,
 ) -> Calibration:
+    """:func:`_fit`, then (option ``hold_undetermined``) the undetermined parameters held one at
+    a time, worst first, and the block refitted until every estimate is determined."""
     opt = options or CompatibilityOptions()
+    held: dict[str, dict[str, Any]] = {}
+    now = opt
+    while True:
+        weak: list[tuple[str, dict[str, Any]]] = []
+        cal = _fit(maneuvers, aircraft, now, solver=solver, block=block, weak=weak)
+        if not opt.hold_undetermined:
+            break
+        found = undetermined_parameters(cal, opt.determinability) if cal.success else dict(weak)
+        name = next((n for n in found if n in now.estimate or n[4:] in now.time_skew), None)
+        if name is None:
+            break
+        why = found[name]
+        why.pop("score", None)
+        held[name] = why
+        log.warning("%s not determined by the data of block %s (%s): held at 0, refitted", name,
+                    block or cal.block or "-", why["reason"])
+        now = _held_options(now, name)
+    if not cal.success:  # (a fit the rule went on from is not reported: its successor is)
+        full = (f"data compatibility of block {cal.block or '-'} ({', '.join(cal.maneuvers)}) did not converge: "
+                f"{cal.message}; data left uncorrected")
+        warnings.warn(full, RuntimeWarning, stacklevel=3)
+        log.warning(full)
+    if not held:
+        return cal
+    notes = [f"{n} held at 0: not determined by these maneuvers ({w['reason']}; estimate was "
+             f"{w['estimate']:.3g} ± {w['std']:.3g}); not applied" for n, w in held.items()]
+    return dataclasses.replace(cal, notes=(*cal.notes, *notes), options=opt.to_dict(), undetermined=held)
+
+
+def _fit(
+    maneuvers: Sequence[Maneuver | TimeHistory],
+    aircraft: Aircraft,
+    opt: CompatibilityOptions,
+    *,
+    solver: Solver | None,
+    block: str | None,
+    weak: list[tuple[str, dict[str, Any]]],
+) -> Calibration:
+    """One calibration with *opt*; when the parameters are not identifiable (condition number),
+    *weak* receives the parameter that dominates the weakest direction, if one does."""
     solve = solver or normal_solver
     if not maneuvers:
         raise SchemaError("calibrate needs at least one maneuver")
@@ -1441,9 +1594,6 @@ def _calibrate(
         return out
 
     def failed(msg: str, theta_: np.ndarray) -> Calibration:
-        full = f"data compatibility of block {block or '-'} ({', '.join(ids)}) did not converge: {msg}; data left uncorrected"
-        warnings.warn(full, RuntimeWarning, stacklevel=4)
-        log.warning(full)
         nan = np.full(keep.size, np.nan)
         return Calibration(False, msg, tuple(ids), block, kept_names, theta_[keep], nan, nan,
                            np.full((keep.size, keep.size), np.nan), held, dict(prob.sigma), {}, prob.nfev,
@@ -1505,14 +1655,24 @@ def _calibrate(
     lam, vec = np.linalg.eigh(M / np.outer(d, d))
     cond = float(np.sqrt(lam[-1] / lam[0])) if lam[0] > 0 else float("inf")
     if not cond <= opt.max_condition:
-        weak = np.argsort(-np.abs(vec[:, 0]))[:3]
+        weakest = np.argsort(-np.abs(vec[:, 0]))[:3]
+        dom = _dominant(prob.names, vec[:, 0] / d)
+        if dom is not None and dom[1] >= 0.5 and dom[0] in prob.names:
+            j = prob.names.index(dom[0])
+            info = parameter_info(dom[0])
+            assert info.plausible is not None
+            weak.append((dom[0], {"reason": f"dominates ({100 * dom[1]:.0f} %) the weakest direction of the information "
+                                            f"matrix, scaled Jacobian condition number {cond:.3g} > max_condition "
+                                            f"{opt.max_condition:.3g}",
+                                  "estimate": float(theta[j]), "std": float("inf"), "plausible": info.plausible,
+                                  "threshold": opt.determinability * info.plausible, "direction": cond}))
         hint = ""
-        if all(p.zero_inputs for p in preps) and {prob.names[i] for i in weak} & {"w_n", "w_e"}:
+        if all(p.zero_inputs for p in preps) and {prob.names[i] for i in weakest} & {"w_n", "w_e"}:
             hint = ("; a longitudinal-only block flies each maneuver at one heading, and the horizontal wind "
                     "separates from the airspeed bias only across maneuvers flown on different headings: hold it "
                     "(leave w_n, w_e out of the option estimate, or give them in fixed)")
         return failed("parameters not identifiable from these data (scaled Jacobian condition number "
-                      f"{cond:.3g}; weakest combination involves {', '.join(prob.names[i] for i in weak)}){hint}",
+                      f"{cond:.3g}; weakest combination involves {', '.join(prob.names[i] for i in weakest)}){hint}",
                       theta)
     Minv = ((vec / lam) @ vec.T) / np.outer(d, d)
     cov_w = Minv
