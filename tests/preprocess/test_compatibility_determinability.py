@@ -23,12 +23,19 @@ before, every estimate within 1.1 standard errors.
 
 from __future__ import annotations
 
+import json
+import re
+from pathlib import Path
+
 import numpy as np
 import pytest
 from _flight import Flight, SensorErrors, doublet, make_aircraft, measure, truth, turn_flight
+from test_commands import AIRCRAFT_TOML
 
+from aerofit.cli import main
 from aerofit.errors import SchemaError
 from aerofit.preprocess import Calibration, CompatibilityOptions, apply_calibration, calibrate, preprocess
+from aerofit.store.database import Database
 
 WIND = (4.0, -3.0, 0.0)
 OPTS = CompatibilityOptions(input_noise_draws=30)
@@ -146,3 +153,26 @@ def test_the_determinability_fraction_must_be_positive() -> None:
         with pytest.raises(SchemaError, match="compatibility option determinability must be a positive number"):
             CompatibilityOptions(determinability=bad)
     assert CompatibilityOptions().determinability == 0.5 and CompatibilityOptions().hold_undetermined is True
+
+
+def test_the_calibrate_command_names_the_held_parameter(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    ac_file = tmp_path / "testjet.toml"
+    ac_file.write_text(AIRCRAFT_TOML)
+    d = tmp_path / "db"
+    with Database.init(d) as db:
+        db.save_aircraft(ac_file)
+        _, man, _ = _shss(SensorErrors(b_V=0.0), np.random.default_rng(5))
+        db.import_maneuver(man.meta, man.data)
+    assert main(["--db", str(d), "-q", "preprocess", "--maneuver", "SHSS"]) == 0
+    out = tmp_path / "cal.json"
+    assert main(["--db", str(d), "calibrate", "--maneuver", "SHSS", "--json", str(out)]) == 0
+    cap = capsys.readouterr()
+    text = " ".join((cap.out + cap.err).split())
+    # (the default 100 input-noise draws: std 1.99, the module's 30: 2.02)
+    assert re.search(r"block B1: b_V held at 0, not determined \(std 1\.99 > 0\.5 × plausible range 3 = 1\.5 m/s; "
+                     r"estimate was 1\.6 ± 1\.99\)", text), text
+    (blk,) = json.loads(out.read_text())["blocks"]
+    assert set(blk["undetermined"]) == {"b_V"} and "b_V" not in blk["parameters"] and blk["held"]["b_V"] == 0.0
+    assert main(["--db", str(d), "-q", "calibrate", "--maneuver", "SHSS", "--keep-undetermined", "--json", str(out)]) == 0
+    (blk,) = json.loads(out.read_text())["blocks"]
+    assert blk["undetermined"] == {} and blk["parameters"]["b_V"]["std"] > 1.5

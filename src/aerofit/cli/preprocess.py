@@ -148,6 +148,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     c.add_argument("--time-skew", nargs="+", metavar="OUTPUT", default=None, help="outputs whose time skew is estimated")
     c.add_argument("--max-nfev", type=int, default=None, help="solver evaluations per run (default 100)")
     c.add_argument("--no-input-noise", action="store_true", help="skip the input-noise part of the standard errors")
+    c.add_argument("--keep-undetermined", action="store_true",
+                   help="estimate and apply every listed parameter, even one the maneuvers do not determine "
+                        "(default: such a parameter is held at zero and named; option hold_undetermined)")
+    c.add_argument("--determinability", type=float, default=None, metavar="F",
+                   help="a standard error above F times the parameter's plausible range means not determined "
+                        "(default 0.5)")
     c.add_argument("--key", default="block", metavar="META",
                    help="with --campaign: the metadata field whose value groups maneuvers into blocks (default block)")
     add_campaign_options(c, "calibrate", engine=True)
@@ -196,6 +202,12 @@ def cmd_preprocess(args: argparse.Namespace) -> int:
     return 0 if all(r["ok"] for r in rows) else 1
 
 
+def undetermined_lines(undetermined: dict[str, Any]) -> list[str]:
+    """One line per parameter a calibration held at zero as not determined (its ``undetermined``)."""
+    return [f"{n} held at 0, not determined ({w['reason']}; estimate was {w['estimate']:.3g} ± {w['std']:.3g})"
+            for n, w in undetermined.items()]
+
+
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from ..preprocess.compatibility import CompatibilityOptions
     from ..store.database import Database
@@ -209,12 +221,23 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         kw["max_nfev"] = args.max_nfev
     if args.no_input_noise:
         kw["input_noise"] = False
+    if args.keep_undetermined:
+        kw["hold_undetermined"] = False
+    if args.determinability is not None:
+        kw["determinability"] = args.determinability
     merged = options_from(args, "calibrate", kw)
     if args.campaign:
         from ..workflow.stages import calibrate as runner
 
-        return per_maneuver_campaign_stage(args, "calibrate",
-                                           lambda ws, engine: runner.run(ws, engine, merged, key=args.key), merged)
+        def campaign(ws: Any, engine: Any) -> Any:
+            rec = runner.run(ws, engine, merged, key=args.key)
+            if not args.quiet:
+                for b, res in rec.summary.get("blocks", {}).items():
+                    for line in undetermined_lines(res.get("undetermined") or {}):
+                        console.print(f"block {b}: {line}")
+            return rec
+
+        return per_maneuver_campaign_stage(args, "calibrate", campaign, merged)
     options = CompatibilityOptions.from_dict(merged)
     from ..parallel import Engine
     from ..workflow.stages.calibrate import calibrate_blocks
@@ -294,12 +317,17 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             wind = ", ".join(f"{pars[k]['value']:.2f}±{pars[k]['std']:.2f}" if k in pars else "held"
                              for k in ("w_n", "w_e"))
             note = f" (block members not selected: {', '.join(b['left_out'])})" if b.get("left_out") else ""
+            if b.get("undetermined"):
+                note += f"; held, not determined: {', '.join(b['undetermined'])} (below)"
             t.add_row(b["block"], " ".join(b["maneuvers"]), "[green]converged[/green]", est + note, wind)
         else:
             t.add_row(b["block"], " ".join(b["maneuvers"]), "[red]FAILED[/red]", b["error"], "-")
     for mid, msg in errors.items():
         t.add_row("-", mid, "[red]FAILED[/red]", msg, "-")
     _print(args, t)
+    for b in blocks_out:
+        for line in undetermined_lines(b.get("undetermined") or {}):
+            _print(args, f"block {b['block']}: {line}")
     write_json(args.json, {"run_id": run_id, "stage": "calibrate", "options": options.to_dict(), "blocks": blocks_out,
                            "errors": errors})
     return 0 if not errors and all(b["success"] for b in blocks_out) else 1

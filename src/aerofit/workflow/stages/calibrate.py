@@ -12,7 +12,9 @@ fitted together on their ``preprocess`` revisions.  The runner's policy, the sam
   it is stored as not successful and not applied;
 * each result is stored as a calibration record of its block, and each corrected history as a
   revision ``calibrate``; a maneuver the correction cannot take stays uncorrected and the
-  summary says so.
+  summary says so;
+* a parameter the block's maneuvers do not determine is held at zero by the calibration itself
+  (option ``hold_undetermined``): the summary lists it per block (``undetermined``).
 """
 
 from __future__ import annotations
@@ -197,8 +199,11 @@ def run(ws: Workspace, engine: Engine, options: Mapping[str, Any], key: str = "b
             out[r.block] = {"success": r.payload["success"], "message": r.payload["message"],
                             "maneuvers": r.maneuvers, "notes": r.payload.get("notes", []),
                             "estimates": {k: {"value": v, "std": s} for k, (v, s) in r.calibration.estimates().items()},
-                            "wind": list(r.calibration.wind)}
+                            "wind": list(r.calibration.wind),
+                            # held at zero by the determinability rule (option hold_undetermined)
+                            "undetermined": dict(r.payload.get("undetermined", {}))}
         return {"blocks": out, "failed": [b for b, r in out.items() if not r["success"]],
+                "undetermined": {b: sorted(r.get("undetermined", {})) for b, r in out.items() if r.get("undetermined")},
                 "left_out": {m: f"unrepaired dropouts in {', '.join(g)}" for r in outcomes for m, g in r.left_out.items()},
                 "not_applied": {m: why for r in outcomes for m, why in r.not_applied.items()}}
 
