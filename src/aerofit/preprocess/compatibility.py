@@ -1416,12 +1416,13 @@ def undetermined_parameters(cal: Calibration, fraction: float) -> dict[str, dict
             d["direction"] = float(direction)
         out[base] = d
 
-    sd = np.sqrt(np.maximum(np.diag(C), 0.0))
+    sd = np.asarray(cal.std)[idx] / r
     for i, n in enumerate(names):
         if sd[i] > fraction:
             add(n, i, float(sd[i] / fraction),
                 f"std {cal.std[idx[i]]:.3g} > {fraction:g} × plausible range {r[i]:g} = {fraction * r[i]:.3g} "
                 f"{parameter_info(n).unit}")
+    C = np.where(np.isfinite(C), C, 0.0)  # (a zero std makes its correlations NaN; an infinite one is caught above)
     mu, vec = np.linalg.eigh(0.5 * (C + C.T))
     for k in range(mu.size):
         s_k = float(np.sqrt(max(mu[k], 0.0)))
