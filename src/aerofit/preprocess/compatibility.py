@@ -74,6 +74,16 @@ the wind splines and the vane biases (in a banked turn the α vane sees the hori
 and the wind splines already deal with slow gusts.
 A closed-loop input (a pilot correcting the gust) is not a valid instrument.
 
+Determinability (option ``hold_undetermined``, on by default): the calibration estimates only
+what the maneuvers determine.  A parameter whose standard error exceeds ``determinability``
+(0.5) times its plausible range (:attr:`ParameterInfo.plausible`), or that carries most of such
+a direction of the covariance, or of the singular direction when the condition number exceeds
+``max_condition``, is held at zero, named in :attr:`Calibration.undetermined`, and the block
+refitted (one parameter at a time, worst first).  The case it is for: a block flown at one
+heading (a steady-heading sideslip) estimates the airspeed bias only against the along-track
+wind, through the little pitch motion there is, and an airspeed bias applied with a standard
+error larger than itself shifts q̄ and with it every coefficient.
+
 Standard errors are Cramér–Rao bounds from the weighted Jacobian, by default corrected for
 coloured residuals (Morelli & Klein, AIAA 95-3499): ``M⁻¹ Sᵀ R S M⁻¹`` with the
 biased residual autocorrelation ``R`` per output and maneuver, plus the contribution of the
