@@ -176,3 +176,10 @@ def test_the_calibrate_command_names_the_held_parameter(tmp_path: Path, capsys: 
     assert main(["--db", str(d), "-q", "calibrate", "--maneuver", "SHSS", "--keep-undetermined", "--json", str(out)]) == 0
     (blk,) = json.loads(out.read_text())["blocks"]
     assert blk["undetermined"] == {} and blk["parameters"]["b_V"]["std"] > 1.5
+    # the campaign form (the stage as `aerofit run` runs it): the stage summary lists it per block
+    assert main(["--db", str(d), "calibrate", "--campaign", "x", "--json", str(out)]) == 0
+    cap = capsys.readouterr()
+    assert "block B1: b_V held at 0, not determined (std 1.99 > 0.5" in " ".join((cap.out + cap.err).split())
+    summary = json.loads(out.read_text())["summary"]
+    assert summary["undetermined"] == {"B1": ["b_V"]} and "b_V" not in summary["blocks"]["B1"]["estimates"]
+    assert summary["blocks"]["B1"]["undetermined"]["b_V"]["threshold"] == pytest.approx(1.5)
