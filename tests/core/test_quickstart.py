@@ -85,9 +85,16 @@ def test_fit_equation_error_messages() -> None:
 
 
 def test_fit_with_calibration(fits: dict) -> None:
-    # the calibrate branch runs and changes the data fitted; one 3211 alone determines the sensor
-    # errors poorly (Cm_de comes out about -0.95 against the truth -1.24), so no truth check here
+    # One 3211 alone does not determine the airspeed bias (its σ is about twice its plausible
+    # range): the calibration holds it at 0 instead of applying it, and the fit stays at the
+    # truth of examples/quickstart/truth.json (Cm_de -1.24) -- applied, it had moved Cm_de to
+    # about -0.95.
+    import json
+
     m = aerofit.read_maneuver(QS / "elevator_3211.csv", QS / "mapping.toml")
     cal = aerofit.fit_equation_error(QS / "model.toml", m, QS / "aircraft.toml", ["Cm"], calibrate=True)
     assert set(cal) == {"Cm"} and cal["Cm"].success
-    assert cal["Cm"].value("Cm_de") != pytest.approx(fits["Cm"].value("Cm_de"), rel=1e-3)
+    truth = json.loads((QS / "truth.json").read_text())["derivatives"]["Cm_de"]
+    r = cal["Cm"]
+    std = float(r.std[list(r.names).index("Cm_de")])
+    assert abs(r.value("Cm_de") - truth) < 3 * std and abs(r.value("Cm_de") / truth - 1) < 0.05
