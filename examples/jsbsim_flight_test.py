@@ -6,9 +6,9 @@ their errors) and its truth from the aircraft's XML; this module flies the recor
 the provider-style CSV files and ``truth.json``.
 
 Per record: the initial condition, the engines started, a full trim (``simulation/do_simple_trim``
-1) in the steady wind, then JSBSim's Dryden turbulence (``atmosphere/turb-type`` 3, MIL-F-8785C,
-15 kt at 20 ft, the programme's ``severity``) and the maneuver's input on one control.  The
-recorded channels, at ``HZ_REC`` from JSBSim's ``HZ_SIM`` frames:
+1) in still air (no steady wind: the c172x does not trim in one), then JSBSim's Dryden turbulence
+(``atmosphere/turb-type`` 3, MIL-F-8785C, 15 kt at 20 ft, the programme's ``severity``) and the
+maneuver's input on one control.  The recorded channels, at ``HZ_REC`` from JSBSim's ``HZ_SIM`` frames:
 
 * air data at the boom (``Programme.boom_in``): true airspeed and the vane angles of the local
   air-relative velocity (``velocities/[uvw]-aero-fps`` plus ω × r), pressure altitude;
@@ -81,11 +81,19 @@ class Programme:
     seed: int
     severity: int                   # JSBSim milspec severity (2: probability of exceedance 1e-1)
     duration_s: float = 16.0
-    wind_kt: float = 12.0
-    wind_from_deg: float = 250.0
     setup: Callable[[Any], None] = lambda fdm: None   # before the initial condition (loading)
     start: Callable[[Any], None] = lambda fdm: None   # after it: the engines running
     digits: dict[str, int] = field(default_factory=dict)
+
+
+def pulses(t: float, t0: float, widths: list[float], signs: list[float]) -> float:
+    """A sequence of unit pulses from *t0*: widths [s] and signs (a doublet, a 3-2-1-1)."""
+    edge = t0
+    for w, s in zip(widths, signs, strict=True):
+        if edge <= t < edge + w:
+            return s
+        edge += w
+    return 0.0
 
 
 def structural_to_body(x: float, y: float, z: float) -> np.ndarray:
@@ -116,10 +124,6 @@ def fly(prog: Programme, heading: float, control: str, command: Callable[[float]
     fdm["ic/lat-geod-deg"] = 40.0
     fdm["ic/long-gc-deg"] = -100.0
     fdm.run_ic()
-    # the steady wind after run_ic (which resets the atmosphere's wind to the IC's, zero)
-    to = np.radians(prog.wind_from_deg + 180.0)
-    fdm["atmosphere/wind-north-fps"] = prog.wind_kt * KT / FT * np.cos(to)
-    fdm["atmosphere/wind-east-fps"] = prog.wind_kt * KT / FT * np.sin(to)
     prog.start(fdm)
     for _ in range(HZ_SIM):
         fdm.run()
@@ -231,6 +235,15 @@ def deliver(prog: Programme, out: Path, truth: Callable[[float, float], dict[str
            "derivatives": truth(alpha, mach)}
     (out / "truth.json").write_text(json.dumps(doc, indent=1) + "\n")
     return doc
+
+
+def script(prog: Programme, here: Path, truth: Callable[[float, float], dict[str, float]],
+           note: str) -> Callable[..., dict]:
+    """An example's ``main(out=None)``: :func:`deliver` into *out*, by default the example's folder."""
+    def main(out: Path | None = None) -> dict:
+        return deliver(prog, here if out is None else Path(out), truth, note)
+
+    return main
 
 
 # --- reading the aircraft's aerodynamics -------------------------------------------------------

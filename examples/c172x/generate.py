@@ -3,7 +3,7 @@ delivery (provider-style CSV files) and ``truth.json``.
 
 What is flown: four records of 16 s at 50 Hz from a trimmed cruise (5500 ft, 100 KCAS, wings
 level, four headings), in light Dryden turbulence (MIL-F-8785C, JSBSim ``turb-type`` 3,
-``severity`` 2: probability of exceedance 10⁻¹, 15 kt at 20 ft) and a steady 12 kt wind from 250°:
+``severity`` 2: probability of exceedance 10⁻¹, 15 kt at 20 ft) (no steady wind):
 
 * ``tp01_elevator_3211``  elevator 3-2-1-1 (0.45 s unit pulse), heading 360°
 * ``tp02_elevator_doublet`` elevator doublet (0.8 s + 0.8 s), heading 090°
@@ -45,15 +45,6 @@ MODEL = "c172x"
 _unit = 0.45
 
 
-def _pulses(t: float, t0: float, widths: list[float], signs: list[float]) -> float:
-    edge = t0
-    for w, s in zip(widths, signs, strict=True):
-        if edge <= t < edge + w:
-            return s
-        edge += w
-    return 0.0
-
-
 # The c172x elevator actuator has a hysteresis of 0.05 rad: after a pulse the surface stays 1.43 deg
 # off trim (and the aircraft dives or climbs away).  The pilot's last, small pulse the other way
 # (1.43 deg: 1.43/23 of the positive and 1.43/28 of the negative command range) puts it back.
@@ -63,7 +54,7 @@ _HYST_UP, _HYST_DOWN = 1.43 / 23.0, -1.43 / 28.0
 def _elevator(amplitude: float, widths: list[float], signs: list[float]):  # type: ignore[no-untyped-def]
     end = 1.5 + sum(widths)
     reset = _HYST_UP if signs[-1] < 0 else _HYST_DOWN
-    return lambda t: amplitude * _pulses(t, 1.5, widths, signs) + (reset if end + 0.3 <= t < end + 0.6 else 0.0)
+    return lambda t: amplitude * ft.pulses(t, 1.5, widths, signs) + (reset if end + 0.3 <= t < end + 0.6 else 0.0)
 
 
 MANEUVERS = [
@@ -71,9 +62,9 @@ MANEUVERS = [
      _elevator(0.24, [3 * _unit, 2 * _unit, _unit, _unit], [1, -1, 1, -1])),
     ("tp02_elevator_doublet", "elevator_doublet", 90.0, "elevator", _elevator(0.22, [0.8, 0.8], [-1, 1])),
     ("tp03_aileron_doublet", "aileron_doublet", 180.0, "aileron",
-     lambda t: 0.35 * _pulses(t, 1.5, [1.0, 1.0], [1, -1])),
+     lambda t: 0.35 * ft.pulses(t, 1.5, [1.0, 1.0], [1, -1])),
     ("tp04_rudder_doublet", "rudder_doublet", 270.0, "rudder",
-     lambda t: 0.45 * _pulses(t, 1.5, [1.5, 1.5], [1, -1])),
+     lambda t: 0.45 * ft.pulses(t, 1.5, [1.5, 1.5], [1, -1])),
 ]
 
 NOISE = {  # white noise, 1 σ, in the recorded unit
@@ -157,9 +148,7 @@ TRUTH_NOTE = (
 )
 
 
-def main(out: Path = HERE) -> dict:
-    return ft.deliver(PROGRAMME, out, truth, TRUTH_NOTE)
-
+main = ft.script(PROGRAMME, HERE, truth, TRUTH_NOTE)
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1]) if len(sys.argv) > 1 else HERE)
+    main(sys.argv[1] if len(sys.argv) > 1 else None)
