@@ -26,7 +26,7 @@ from typing import Any
 
 from rich.table import Table
 
-from .._cliutil import add_json_option, console, progress, write_json
+from .._cliutil import add_json_option, console, print_table, progress, write_json
 from ..errors import AerofitError, NotFoundError, SchemaError
 from ._stage import add_campaign_options, options_from, per_maneuver_campaign_stage
 
@@ -114,7 +114,7 @@ def per_maneuver_run(db: Any, args: argparse.Namespace, stage: str, settings: di
 
 def _print(args: argparse.Namespace, obj: Any) -> None:
     if not args.quiet:
-        console.print(obj)
+        print_table(obj) if isinstance(obj, Table) else console.print(obj)  # tables: ids in full
 
 
 # -- preprocess --------------------------------------------------------------------------------

@@ -15,7 +15,7 @@ from typing import Any
 
 from rich.table import Table
 
-from .._cliutil import add_json_option, console, write_json
+from .._cliutil import add_json_option, print_table, write_json
 from ._stage import add_campaign_options, options_from, per_maneuver_campaign_stage
 from .preprocess import AircraftCache, add_selection_options, newest_revision, per_maneuver_run
 
@@ -78,6 +78,6 @@ def cmd_reconstruct(args: argparse.Namespace) -> int:
         else:
             t.add_row(r["maneuver"], "-", "-", f"[red]FAILED[/red] {r['error']}", *([""] * (len(SHOWN) - 1)))
     if not args.quiet:
-        console.print(t)
+        print_table(t)  # ids in full, however narrow the terminal
     write_json(args.json, {"run_id": run_id, "stage": "reconstruct", "options": options.to_dict(), "maneuvers": rows})
     return 0 if all(r["ok"] for r in rows) else 1
