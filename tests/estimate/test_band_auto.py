@@ -150,10 +150,19 @@ def test_edges_and_clips_of_the_rule() -> None:
     X = np.column_stack([np.ones(ts.size), np.sin(ts)])
     c = choose_band([("a", X, np.sin(ts), ts)], ["C_0", "C_x"], "C")
     assert c.band_hz == pytest.approx(0.4 * 25.0) and c.clipped == "max" and c.edges["a"]["edge_hz"] is None
-    # a regressor of pure noise: no edge above zero, the band held at the minimum and said so
-    Xn = np.column_stack([np.ones(t.size), rng.standard_normal(t.size)])
-    c = choose_band([("b", Xn, 0.3 * (t / 20.0) ** 3, t)], ["C_0", "C_x"], "C")
-    assert c.band_hz == MIN_BAND_HZ and c.clipped == "min" and c.edges["b"]["limited_by"] == "C_x regressor"
+    # a regressor of pure noise (the unmoved rudder of an aileron doublet: trim plus the sensor's
+    # noise) is not excited: it does not set the band, and is named; the user report had such a
+    # rudder take the lateral band to 0.3 Hz and Cl_beta, Cl_p, Cl_da 26-35 % small
+    da = 0.05 * ((t > 2) & (t < 3)) - 0.05 * ((t >= 3) & (t < 4))
+    smooth_da = np.convolve(da, np.ones(10) / 10, mode="same")
+    Xn = np.column_stack([np.ones(t.size), smooth_da, 0.01 + 1e-4 * rng.standard_normal(t.size)])
+    c = choose_band([("b", Xn, 0.1 * smooth_da + 1e-5 * rng.standard_normal(t.size), t)], ["C_0", "C_da", "C_dr"], "C")
+    assert c.edges["b"]["unexcited"] == ["C_dr regressor"] and "C_dr" not in c.limited_by
+    assert c.band_hz > 1.0
+    # an excited signal that ends low: the band held at the minimum and said so
+    slow = np.column_stack([np.ones(t.size), np.sin(2 * np.pi * 0.03 * t) + 0.01 * rng.standard_normal(t.size)])
+    c = choose_band([("s", slow, 0.3 * (t / 20.0) ** 3, t)], ["C_0", "C_x"], "C")
+    assert c.band_hz == MIN_BAND_HZ and c.clipped == "min" and c.edges["s"]["limited_by"] == "C_x regressor"
     assert "clipped to the minimum" in c.describe()
     from aerofit.errors import EstimationError
 

@@ -22,8 +22,14 @@ The rule (:func:`choose_band`), per fitted coefficient:
    by the universal threshold ``sqrt(2 ln K)``, before a long run of coefficients in the noise.
    A noise-free smooth signal meets its own decaying spectrum's upper-half level instead, high
    up; a signal of pure noise has its edge at zero.
-2. A maneuver's edge is the lowest edge of its signals (the signal named in the record as
-   ``limited_by``): above it, some part of the fit is noise, or has been smoothed away.
+2. A maneuver's edge is the lowest edge of its *excited* signals (the signal named in the
+   record as ``limited_by``): above it, some part of the fit is noise, or has been smoothed
+   away.  A signal is excited when its signal power (the energy of its spectrum up to its edge
+   above the floor) is at least :data:`EXCITED_SNR` times its noise power (the floor over the
+   whole spectrum); one that is not (the rudder of an aileron doublet: a recorded trim and the
+   sensor's noise, a few noise coefficients over the threshold by chance) carries no response
+   the band could keep or lose, and its edge -- the noise's -- says nothing about the fit, so it
+   is left out (named in ``unexcited``).
 3. The band is :data:`EDGE_FRACTION` (one half) of the lowest maneuver edge: the band filter,
    ``1 / (1 + (f / band)^6)``, then passes 1.5 % at the edge, and the Wiener smoother, whose
    weights fall like the same sixth-order curve about its cut-off, still passes 98.5 % at the
@@ -58,10 +64,15 @@ MIN_BAND_HZ = 0.3
 MAX_NYQUIST_FRACTION = 0.4
 #: Contiguous segments shorter than this are not used to estimate an edge.
 MIN_SEGMENT = 64
+#: A signal sets an edge only when its signal power is this many times its noise power (an
+#: unexcited regressor, a trim value plus noise, has a few per cent at most; a control or rate
+#: the maneuver moves, tens to thousands).
+EXCITED_SNR = 1.0
 
-RULE = (f"auto: {EDGE_FRACTION:g} x the lowest noise edge over the maneuvers' coefficient and regressors "
+RULE = (f"auto: {EDGE_FRACTION:g} x the lowest noise edge over the maneuvers' excited coefficient and regressors "
         "(the Wiener smoother's cut-off of each signal: where its sine-series spectrum meets the flat "
-        "noise floor of the upper half of the spectrum), clipped to "
+        f"noise floor of the upper half of the spectrum; excited: signal power >= {EXCITED_SNR:g} x "
+        "noise power), clipped to "
         f"[{MIN_BAND_HZ:g} Hz, {MAX_NYQUIST_FRACTION:g} x Nyquist]")
 
 
@@ -74,9 +85,10 @@ class BandChoice:
     band_hz : float
         The band [Hz] the fit uses.
     edges : dict
-        ``{maneuver_id: {"edge_hz": float or None, "limited_by": str or None}}``: each
-        maneuver's lowest noise edge and the signal (the coefficient's name or a parameter's
-        regressor column) that sets it; None where no segment was long enough.
+        ``{maneuver_id: {"edge_hz": float or None, "limited_by": str or None, "unexcited": [str]}}``:
+        each maneuver's lowest noise edge and the signal (the coefficient's name or a parameter's
+        regressor column) that sets it, None where no segment was long enough or nothing is
+        excited; and the signals left out as not excited.
     limited_by : str
         The maneuver and signal that set the band (or the clip that did).
     clipped : str or None
@@ -112,12 +124,28 @@ def noise_edge(x: np.ndarray, dt: float) -> float:
     Returns the highest frequency of the series where the upper half of the spectrum is exactly
     zero (no floor to meet), and 0 where no coefficient stands above the floor (pure noise).
     """
+    return edge_and_excitation(x, dt)[0]
+
+
+def edge_and_excitation(x: np.ndarray, dt: float) -> tuple[float, float]:
+    """(noise edge [Hz], excitation): the edge of :func:`noise_edge` and the signal-to-noise power
+    ratio: the energy of the spectrum up to the edge above the floor over the floor's energy over
+    the whole spectrum (inf without noise, about 0 for pure noise)."""
     m = x.size
     line = x[0] + (x[-1] - x[0]) * (np.arange(m) / (m - 1))
     b = scipy.fft.dst((x - line)[1:-1], type=1) / (m - 1)
     k = np.arange(1, m - 1, dtype=float)
     _, k_cut = wiener_weights(b, k)
-    return float(k_cut) / (2.0 * (m - 1) * dt)
+    hi = b[k > k.size / 2]
+    n0sq = float(np.median(hi**2) / 0.4549) if hi.size else 0.0
+    inside = k <= k_cut
+    if not inside.any():
+        snr = 0.0
+    elif n0sq == 0.0:
+        snr = math.inf
+    else:
+        snr = float(np.sum(np.maximum(b[inside] ** 2 - n0sq, 0.0))) / (n0sq * b.size)
+    return float(k_cut) / (2.0 * (m - 1) * dt), snr
 
 
 def _segments(t: np.ndarray | None, n: int) -> tuple[list[np.ndarray], float]:
@@ -127,12 +155,13 @@ def _segments(t: np.ndarray | None, n: int) -> tuple[list[np.ndarray], float]:
     return [s for s in np.split(np.arange(n), cuts) if s.size >= MIN_SEGMENT], dt
 
 
-def maneuver_edge(X: np.ndarray, y: np.ndarray, t: np.ndarray | None, names: Sequence[str], coefficient: str
-                  ) -> tuple[float | None, str | None, float]:
+def maneuver_edge(X: np.ndarray, y: np.ndarray, t: np.ndarray | None, names: Sequence[str], coefficient: str,
+                  unexcited: list[str] | None = None) -> tuple[float | None, str | None, float]:
     """(lowest noise edge [Hz], the signal that sets it, Nyquist [Hz]) of one maneuver's design block.
 
     Signals: the coefficient *y* and each column of *X* (named by its parameter) that is not
-    constant on the segment; None where no segment has :data:`MIN_SEGMENT` samples.
+    constant on the segment and is excited (:data:`EXCITED_SNR`; the others are appended to
+    *unexcited*); None where no segment has :data:`MIN_SEGMENT` samples or no signal is excited.
     """
     segs, dt = _segments(t, y.size)
     nyq = 0.5 / dt
@@ -144,7 +173,11 @@ def maneuver_edge(X: np.ndarray, y: np.ndarray, t: np.ndarray | None, names: Seq
             v = s[seg]
             if not np.all(np.isfinite(v)) or float(np.ptp(v)) <= 1e-12 * max(float(np.max(np.abs(v))), 1e-300):
                 continue  # constant (bias, or an increment that is off here)
-            e = noise_edge(v, dt)
+            e, snr = edge_and_excitation(v, dt)
+            if snr < EXCITED_SNR:
+                if unexcited is not None and name not in unexcited:
+                    unexcited.append(name)
+                continue
             if best is None or e < best:
                 best, who = e, name
     return best, who, nyq
@@ -166,9 +199,10 @@ def choose_band(blocks: Sequence[tuple[str, np.ndarray, np.ndarray, np.ndarray |
     low_by = ""
     nyq = math.inf
     for mid, X, y, t in blocks:
-        e, who, ny = maneuver_edge(X, y, t, names, coefficient)
+        quiet: list[str] = []
+        e, who, ny = maneuver_edge(X, y, t, names, coefficient, quiet)
         nyq = min(nyq, ny)
-        edges[mid] = {"edge_hz": e, "limited_by": who}
+        edges[mid] = {"edge_hz": e, "limited_by": who, "unexcited": quiet}
         if e is not None and (low is None or e < low):
             low, low_by = e, f"{who} of maneuver {mid}"
     if not math.isfinite(nyq):
@@ -185,5 +219,5 @@ def choose_band(blocks: Sequence[tuple[str, np.ndarray, np.ndarray, np.ndarray |
     return BandChoice(float(band), edges, low_by, clipped, float(nyq))
 
 
-__all__ = ["EDGE_FRACTION", "MAX_NYQUIST_FRACTION", "MIN_BAND_HZ", "MIN_SEGMENT", "RULE", "BandChoice",
-           "choose_band", "maneuver_edge", "noise_edge"]
+__all__ = ["EDGE_FRACTION", "EXCITED_SNR", "MAX_NYQUIST_FRACTION", "MIN_BAND_HZ", "MIN_SEGMENT", "RULE", "BandChoice",
+           "choose_band", "edge_and_excitation", "maneuver_edge", "noise_edge"]
