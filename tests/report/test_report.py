@@ -83,3 +83,31 @@ def test_chromium_draws_every_figure_and_the_first_page_fits_one_screen(validate
                    timeout=120)
     data = png.read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20000  # a real, non-blank page
+
+
+@needs_chromium
+def test_chromium_opens_a_figure_enlarged(validated_report, tmp_path):
+    """``#enlarge=ID`` opens the figure of that id in the page's dialog (the function a click
+    calls), scaled up to the window: the small multiple of one maneuver's validation, 300 px
+    wide in its grid, at least 1.5 times that in a 1400 × 900 window (the dump shows it in the
+    dialog, once in the document); without the link the dialog stays closed."""
+    html = validated_report.read_text(encoding="utf-8")
+    fid = re.search(r'<figure class="zoomable" id="(validation-fig-\d+)"[^>]*><svg[^>]*aria-label="lat125 validation"',
+                    html)[1]
+    flags = [*_flags(tmp_path), "--window-size=1400,900"]
+    dom = subprocess.run([CHROMIUM, *flags, "--dump-dom", f"{validated_report.as_uri()}#enlarge={fid}"],
+                         capture_output=True, text=True, timeout=120)
+    dialog = re.search(r"<dialog[^>]*>.*?</dialog>", dom.stdout, re.S)
+    assert dialog, dom.stdout[-500:]
+    head = re.match(r"<dialog[^>]*>", dialog[0])[0]
+    assert " open" in head and f'data-figure="{fid}"' in head, head
+    assert 'aria-label="lat125 validation"' in dialog[0]  # the figure itself is in the dialog
+    assert dom.stdout.count('aria-label="lat125 validation"') == 1  # moved, not copied
+    inline = int(re.search(r'data-inline-width="(\d+)"', head)[1])
+    shown = int(re.search(r'data-width="(\d+)"', head)[1])
+    assert 200 < inline < 500 and 1.5 * inline <= shown <= 1400, head
+    console = [ln for ln in dom.stderr.splitlines() if ":CONSOLE" in ln]
+    assert not console, console
+    closed = subprocess.run([CHROMIUM, *flags, "--dump-dom", validated_report.as_uri()], capture_output=True,
+                            text=True, timeout=120)
+    assert " open" not in re.search(r'<dialog id="figure-zoom"[^>]*>', closed.stdout)[0]

@@ -105,3 +105,24 @@ def test_figures_are_inline_svg_with_drawn_paths(validated_report):
         f"{m} validation" for m in ("lat125", "lat175", "low150")]
     ids = [n.attrs["id"] for n in doc.iter() if "id" in n.attrs]
     assert len(ids) == len(set(ids))  # several SVGs in one page share no id (their clip paths stay their own)
+
+
+def test_every_figure_can_be_opened_enlarged_without_anything_external(validated_report):
+    """Each figure is a focusable target of the page's own script (no script or style from
+    elsewhere), with an id a link ``#enlarge=ID`` can name; one dialog holds the enlarged one."""
+    doc = _document(validated_report)
+    figures = list(doc.iter("figure"))
+    assert len(figures) >= 6
+    ids = [f.attrs.get("id", "") for f in figures]
+    assert all(ids) and len(set(ids)) == len(ids)
+    assert all("zoomable" in f.classes() and f.attrs.get("tabindex") == "0" for f in figures)
+    assert all(f.find("svg") is not None and "report-figure" in f.find("svg").classes() for f in figures)
+    dialogs = list(doc.iter("dialog"))
+    assert [d.attrs.get("id") for d in dialogs] == ["figure-zoom"]
+    assert "open" not in dialogs[0].attrs  # closed until asked
+    scripts = list(doc.iter("script"))
+    assert scripts and not any("src" in s.attrs for s in scripts)  # inline only
+    code = "".join(s.text for s in scripts)
+    assert "showModal" in code and "#enlarge=" in code and "http" not in code
+    assert not list(doc.iter("link")) and not any(n.attrs.get("src", "").startswith(("http", "//"))
+                                                  for n in doc.iter())

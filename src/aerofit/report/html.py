@@ -50,6 +50,27 @@ def _fmt(value: Any, digits: int = 4) -> str:
     return str(value)
 
 
+FIGURE_LISTS = ("figures", "flow", "multiples")
+
+
+def _with_figure_ids(key: str, sec: Mapping[str, Any] | None) -> Mapping[str, Any] | None:
+    """*sec* with an ``id`` on each of its figures (``KEY-fig-N``, counted over the section's
+    figure lists in the order drawn) unless it has one: the target of a link that opens the
+    figure enlarged (``#enlarge=ID``).  The caller's mappings are not changed."""
+    if not sec or not any(sec.get(k) for k in FIGURE_LISTS):
+        return sec
+    out = dict(sec)
+    n = 0
+    for k in FIGURE_LISTS:
+        figs = []
+        for fig in sec.get(k) or []:
+            n += 1
+            figs.append(fig if "id" in fig else {**fig, "id": f"{key}-fig-{n}"})
+        if k in sec:
+            out[k] = figs
+    return out
+
+
 def render_report(context: Mapping[str, Any], out: str | Path) -> Path:
     """Render *context* to the HTML file *out* and return its path.
 
@@ -57,9 +78,14 @@ def render_report(context: Mapping[str, Any], out: str | Path) -> Path:
     ``warnings`` (list of str), ``overview`` (the first page: ``text``, ``tables``,
     ``left_out`` and ``left_out_more`` (lists of str), ``changes_note``), and per section in
     :data:`SECTIONS` a mapping with ``text`` (str), ``tables`` (list of {title, columns, rows,
-    note}), ``figures`` (list of {title, svg or uri, caption}), ``flow`` (figures side by side
-    as they fit) and ``multiples`` (small figures in a grid), plus ``provenance`` (mapping of
-    str to value).
+    note}), ``figures`` (list of {title, svg or uri, caption, id}), ``flow`` (figures side by
+    side as they fit) and ``multiples`` (small figures in a grid), plus ``provenance`` (mapping
+    of str to value).
+
+    Every figure can be opened enlarged in the page (a click, or Enter on the focused figure;
+    Esc closes), by a small inline script and the HTML ``<dialog>`` element, so the file stays
+    self-contained; a link to ``#enlarge=ID`` opens the figure of that id (default
+    ``SECTION-fig-N``).
     """
     env = jinja2.Environment(
         loader=jinja2.FileSystemLoader(_TEMPLATES), autoescape=jinja2.select_autoescape(["html", "j2"]),
@@ -69,7 +95,7 @@ def render_report(context: Mapping[str, Any], out: str | Path) -> Path:
     template = env.get_template("report.html.j2")
     sections = []
     for key, heading in SECTIONS:
-        sec = context.get(key)
+        sec = _with_figure_ids(key, context.get(key))
         sections.append({"key": key, "heading": heading, "data": sec or {}, "present": bool(sec)})
     html = template.render(
         title=context.get("title", "aerofit report"),
