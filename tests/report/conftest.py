@@ -104,8 +104,29 @@ def validated_db(manual_db: Path, tmp_path_factory: pytest.TempPathFactory) -> P
     return tmp
 
 
-def build_report(root: Path, out: Path) -> Path:
-    """The report of the database under *root* (baseline: ``baseline.toml``, updated: ``ee-oe``)."""
+@pytest.fixture(scope="session")
+def grouped_db(validated_db: Path, manual_db: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A copy of ``validated_db`` with a second analysis group, ``TO-lat`` (the takeoff maneuver
+    ``low150``), and its increment fit: ``aerofit fit-ee --freeze ee`` of Cn on it, which
+    estimates ``dCn_beta_TO`` alone (the base model's terms held; truth 0: the data were made
+    without a flap effect)."""
+    from aerofit.cli import main
+    from aerofit.store import Database
+
+    tmp = tmp_path_factory.mktemp("report_grouped")
+    shutil.copytree(validated_db / "db", tmp / "db")
+    shutil.copy(validated_db / "baseline.toml", tmp / "baseline.toml")
+    with Database.open(tmp / "db") as db:
+        db.define_group("TO-lat", {"configuration": ["takeoff"]})
+    (tmp / "to.toml").write_text((manual_db / "ee.toml").read_text().replace(NOT_FLOWN, "dCn_beta_TO"))
+    assert main(["--db", str(tmp / "db"), "-q", "fit-ee", str(tmp / "to.toml"), "--group", "TO-lat", "-c", "Cn",
+                 "--freeze", "ee", "--save", "ee-to"]) == 0
+    return tmp
+
+
+def build_report(root: Path, out: Path, group: str | None = None) -> Path:
+    """The report of the database under *root* (baseline: ``baseline.toml``, updated: ``ee-oe``),
+    or of its analysis *group*."""
     from aerofit.aero.model import AeroModel
     from aerofit.store import Database
     from aerofit.workflow import load_model_record
@@ -113,7 +134,7 @@ def build_report(root: Path, out: Path) -> Path:
 
     with Database.open(root / "db") as db:
         return build_report_from_db(db, out, campaign="t", baseline=AeroModel.from_toml(root / "baseline.toml"),
-                                    updated=load_model_record(db, "ee-oe"))
+                                    updated=load_model_record(db, "ee-oe"), group=group)
 
 
 @pytest.fixture(scope="session")

@@ -128,18 +128,45 @@ class _OESource:
     failures: list[str] = field(default_factory=list)
 
 
-def _oe_sources(db: Any) -> list[_OESource]:
+def _mach_points(avg: Mapping[str, Any] | None, members: set[str]) -> dict[str, Any] | None:
+    """The Mach points of a stored Mach average (``MachAverage.to_dict``) whose maneuvers include
+    one of *members*: the corrections that apply to a group's maneuvers (averaged, as stored, over
+    every maneuver of the point).  None where none does."""
+    if not avg or not avg.get("mach"):
+        return None
+    mans = avg.get("maneuvers")
+    if not mans:
+        return dict(avg)
+    keep = [i for i, ms in enumerate(mans) if members & set(ms)]
+    if not keep:
+        return None
+    def pick(v: Any) -> Any:
+        return [v[i] for i in keep] if isinstance(v, list) and len(v) == len(avg["mach"]) else v
+    out = {k: pick(v) for k, v in avg.items() if k not in ("parameters", "excluded")}
+    out["parameters"] = {n: {k: pick(v) for k, v in p.items()} for n, p in avg.get("parameters", {}).items()}
+    out["excluded"] = [e for e in avg.get("excluded", []) if str(e).partition(":")[0] in members]
+    return out
+
+
+def _oe_sources(db: Any, group: str | None = None, members: set[str] | None = None) -> list[_OESource]:
     """The output-error stage's newest successful run, and the newest ``fit-oe`` run per group
-    (or maneuver list), oldest first."""
+    (or maneuver list), oldest first.  With *group*: the stage's fits of the group's maneuvers
+    (*members*) and its Mach points that hold one of them, and the ``fit-oe`` runs on *group*."""
     out: list[tuple[str, _OESource]] = []
     stage = _latest(db, "output_error")
     if stage:
         run = db.run(stage[0])
-        src = _OESource(run.id, "output_error", f"aerofit run (run {run.id})",
-                        mach_average=stage[1].get("mach_average"), failures=list(stage[1].get("failed", [])))
+        avg = stage[1].get("mach_average")
+        failed = list(stage[1].get("failed", []))
+        if members is not None:
+            avg = _mach_points(avg, members)
+            failed = [f for f in failed if str(f).partition(":")[0] in members]
+        src = _OESource(run.id, "output_error", f"aerofit run (run {run.id})", mach_average=avg, failures=failed)
         for mid, r in stage[1].get("maneuvers", {}).items():
-            src.fits[mid] = r
-        out.append((run.started_at, src))
+            if members is None or mid in members:
+                src.fits[mid] = r
+        if src.fits or members is None:
+            out.append((run.started_at, src))
     newest: dict[str, tuple[str, _OESource]] = {}
     for run in db.runs("fit-oe"):
         if run.status not in ("ok", "partial"):
@@ -148,6 +175,8 @@ def _oe_sources(db: Any) -> list[_OESource]:
         if not keys:
             continue
         target = keys[0].split("/")[1]
+        if group is not None and target != group:
+            continue
         src = _OESource(run.id, "fit-oe", f"fit-oe on {target} (run {run.id})")
         for k in keys:
             what = k.split("/", 2)[2]
@@ -164,18 +193,24 @@ def _oe_sources(db: Any) -> list[_OESource]:
 
 
 # ---- sections -------------------------------------------------------------------------------
-def _campaign_section(db: Any) -> dict[str, Any]:
-    recs = db.list_maneuvers()
+def _campaign_section(db: Any, members: set[str] | None = None, group: str | None = None) -> dict[str, Any]:
+    """The maneuvers and analysis groups; with *group*, that group and its maneuvers (*members*) only."""
+    recs = [r for r in db.list_maneuvers() if members is None or r.id in members]
     rows = [[r.id, r.meta.maneuver_type, r.meta.configuration, _num(r.meta.mach_nominal, 3),
              _num(r.meta.altitude_nominal, 5), r.meta.block, _num(r.duration, 3)] for r in recs]
-    groups = [[g, len(db.group(g)), db.group_description(g)] for g in sorted(db.groups())]
+    groups = [[g, len(db.group(g)), db.group_description(g)] for g in sorted(db.groups()) if group in (None, g)]
     return {"text": f"{len(recs)} maneuvers in {len(groups)} analysis groups.",
             "tables": [{"title": "Analysis groups", "columns": ["group", "maneuvers", "description"], "rows": groups},
                        {"title": "Maneuvers", "columns": ["id", "type", "configuration", "Mach", "altitude [m]",
                                                           "block", "duration [s]"], "rows": rows}]}
 
 
-def _calibration_section(db: Any, run_id: str, summary: Mapping[str, Any]) -> dict[str, Any]:
+def _calibration_section(db: Any, run_id: str, summary: Mapping[str, Any], members: set[str] | None = None
+                         ) -> dict[str, Any]:
+    """The calibration per block; with *members* (a group's maneuvers), the blocks holding one of them."""
+    if members is not None:
+        summary = {**summary, "blocks": {b: r for b, r in summary.get("blocks", {}).items()
+                                         if members & set(r.get("maneuvers") or [])}}
     rows = []
     names: list[str] = []
     for r in summary.get("blocks", {}).values():
@@ -186,14 +221,15 @@ def _calibration_section(db: Any, run_id: str, summary: Mapping[str, Any]) -> di
         est = r.get("estimates", {})
         rows.append([b, "yes" if r.get("success") else "FAILED"]
                     + [nf.estimate(est[n]["value"], est[n]["std"])[0] if n in est else "–" for n in names])
-    tables, figures = _calibration_records(db, run_id)
+    tables, figures = _calibration_records(db, run_id, members)
     return {"text": "Sensor errors and winds estimated per block by output error on the kinematic equations "
                     "(flight-path reconstruction); estimates ± Cramér–Rao standard errors (colored-residual corrected).",
             "tables": [{"title": "Calibration per block", "columns": ["block", "converged", *names], "rows": rows},
                        *tables], "figures": figures}
 
 
-def _calibration_records(db: Any, run_id: str) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+def _calibration_records(db: Any, run_id: str, members: set[str] | None = None
+                         ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """The calibration records the run stored (``db.calibrations``): per block a table of every
     sensor parameter estimated (value ± σ, its unit), and one compact figure of the blocks'
     sensor estimates ± 2σ, a panel per sensor parameter (the initial states are counted, not
@@ -207,6 +243,8 @@ def _calibration_records(db: Any, run_id: str) -> tuple[list[dict[str, Any]], li
     for rec in reversed(db.calibrations(run_id=run_id)):  # oldest first: the blocks in the order fitted
         block = str(rec.block if rec.block is not None else rec.maneuver_id)
         pay = rec.payload
+        if members is not None and not members & {*(pay.get("maneuvers") or []), rec.maneuver_id}:
+            continue
         rows, n_ic = [], 0
         for n, p in (pay.get("parameters") or {}).items():
             if n.split("[", 1)[0] in IC_PARAMETERS:
@@ -485,11 +523,13 @@ def _flown_range(db: Any, ids: Sequence[str], cache: dict[str, tuple[float, floa
 
 
 def _derivatives(db: Any, fits: Sequence[_Fit], baseline: Any, metas: Mapping[str, Mapping[str, Any]],
-                 models: dict[str, Any]) -> tuple[dict[str, Any], list[_Change]]:
+                 models: dict[str, Any], all_fits: Sequence[_Fit] | None = None) -> tuple[dict[str, Any], list[_Change]]:
+    """The derivative figures of *fits*, and the changes to the baseline; the covariances of
+    *all_fits* (default *fits*) enter the σ (a group's increment fit with its base fit's)."""
     from ..report.derivatives import FitCovariance, derivative, derivative_std, estimated_variables, label, nominal_state
     from ..report.figures import derivatives_vs_alpha, to_svg
 
-    covs = {(f.group, f.coefficient): FitCovariance.from_result(f.result) for f in fits}
+    covs = {(f.group, f.coefficient): FitCovariance.from_result(f.result) for f in (all_fits or fits)}
     figs, changes, skipped = [], [], []
     alpha_cache: dict[str, tuple[float, float, float]] = {}
     for fit in fits:
@@ -625,6 +665,29 @@ def _tolerance_bands(v: Mapping[str, Any], meta: Mapping[str, Any], m: Any, chan
     return bands, tests
 
 
+def _validation_summary(results: Sequence[Mapping[str, Any]], holdout_only: bool = False
+                        ) -> dict[str, dict[str, dict[str, float]]]:
+    """axis → model → {F, checks_passed, checks_total, n, failed} of the stored per-maneuver
+    validation *results*, as :meth:`aerofit.validate.compare.ValidationResult.summary` makes it
+    for the maneuvers it flew: the scores of a group's maneuvers alone."""
+    from ..validate.compare import AXES
+
+    models = list(dict.fromkeys(m for v in results for m in v.get("models", {})))
+    out: dict[str, dict[str, dict[str, float]]] = {}
+    for axis in AXES:
+        items = [v for v in results if v.get("axis") == axis and (v.get("holdout") or not holdout_only)]
+        out[axis] = {}
+        for m in models:
+            Fs = [(v["models"].get(m) or {}).get("axis_F") for v in items]
+            good = [float(f) for f in Fs if f is not None and _finite(f)]
+            checks = [c for v in items for c in (v["models"].get(m) or {}).get("checks", [])]
+            out[axis][m] = {"F": float(np.mean(good)) if good else math.nan,
+                            "checks_passed": float(sum(bool(c.get("passed")) for c in checks)),
+                            "checks_total": float(len(checks)), "n": float(len(items)),
+                            "failed": float(len(Fs) - len(good))}
+    return out
+
+
 def _validation_sections(db: Any, summary: Mapping[str, Any], models: Mapping[str, Any], aircraft: Any,
                          results: Sequence[Mapping[str, Any]], n_plots: int | None, warnings: list[str]
                          ) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -701,12 +764,16 @@ def _validation_sections(db: Any, summary: Mapping[str, Any], models: Mapping[st
 
 
 # ---- the first page --------------------------------------------------------------------------
-def _left_out(db: Any, sources: Sequence[_OESource], warnings: Sequence[str]) -> list[str]:
-    """What the stages could not do, item by item, with why; then the report's own warnings."""
+def _left_out(db: Any, sources: Sequence[_OESource], warnings: Sequence[str], group: str | None = None,
+              members: set[str] | None = None) -> list[str]:
+    """What the stages could not do, item by item, with why; then the report's own warnings.
+    With *group*: the items of other maneuvers, of calibration blocks without one of the group's
+    maneuvers (*members*) and of runs by hand on other groups are left out."""
     from .pipeline import STAGES
     from .workspace import StageRecord, failures_of
 
     items: list[str] = []
+    all_ids = set(db.ids()) if members is not None else set()
     for stage in STAGES:
         runs = db.runs(stage)
         if stage == "report" or not runs:
@@ -720,6 +787,8 @@ def _left_out(db: Any, sources: Sequence[_OESource], warnings: Sequence[str]) ->
             continue
         failed_blocks = set(ok[1].get("failed") or []) if stage == "calibrate" else set()
         for item, why in failures_of(StageRecord(stage, ok[0], False, 0.0, ok[1])).items():
+            if members is not None and not _concerns(item, stage, ok[1], members, all_ids):
+                continue
             items.append(f"{label}: {item}: {why}" + ("; its data are uncorrected" if item in failed_blocks else ""))
         if stage == "blend" and ok[1].get("unsupported_terms"):
             u = list(ok[1]["unsupported_terms"])
@@ -729,6 +798,8 @@ def _left_out(db: Any, sources: Sequence[_OESource], warnings: Sequence[str]) ->
         for run in db.runs(stage):
             if run.status not in ("ok", "partial"):
                 target = (run.inputs or {}).get("group") if isinstance(run.inputs, Mapping) else None
+                if group is not None and target not in (None, group):
+                    continue
                 items.append(f"{stage} run {run.id}{f' on {target}' if target else ''} is {run.status}: "
                              "nothing of it is shown")
     for src in sources:
@@ -738,6 +809,17 @@ def _left_out(db: Any, sources: Sequence[_OESource], warnings: Sequence[str]) ->
             items += [f"output error ({src.label}): {k} did not converge: {r.get('message', '')}"
                       for k, r in src.fits.items() if not r.get("converged", r.get("success"))]
     return list(dict.fromkeys([*items, *warnings]))
+
+
+def _concerns(item: str, stage: str, summary: Mapping[str, Any], members: set[str], all_ids: set[str]) -> bool:
+    """Whether a stage's failure *item* (a maneuver, a calibration block, or another thing) concerns
+    a group of maneuvers *members*: a maneuver of it, a block holding one of them, or anything else."""
+    if item in all_ids:
+        return item in members
+    block = (summary.get("blocks") or {}).get(item) if stage == "calibrate" else None
+    if isinstance(block, Mapping):
+        return bool(members & set(block.get("maneuvers") or []))
+    return True
 
 
 def _overview(val: tuple[str, dict[str, Any]] | None, changes: Sequence[_Change], left_out: Sequence[str],
@@ -794,12 +876,14 @@ def _overview(val: tuple[str, dict[str, Any]] | None, changes: Sequence[_Change]
                              "the value (σ total where propagated).") if change_rows else ""}
 
 
-def _provenance(db: Any) -> dict[str, Any]:
+def _provenance(db: Any, members: set[str] | None = None) -> dict[str, Any]:
     from .. import __version__
 
     runs = [[r.id, r.stage, r.status, r.started_at, r.finished_at or "", r.aerofit_version] for r in db.runs()]
     revs = []
     for r in db.list_maneuvers():
+        if members is not None and r.id not in members:
+            continue
         for rv in db.revisions(r.id):
             revs.append([r.id, rv.rev, rv.stage, rv.data_sha256[:16], rv.run_id or ""])
     models = [[n, v] for n, v in db.models().items()]
@@ -812,21 +896,29 @@ def _provenance(db: Any) -> dict[str, Any]:
 
 
 def build_report_from_db(db: Any, out: str | Path, *, campaign: str, baseline: Any, updated: Any,
-                         title: str | None = None, n_plots: int | None = None) -> Path:
+                         title: str | None = None, n_plots: int | None = None, group: str | None = None) -> Path:
     """Write the HTML report of the stored results in *db* to *out*.
 
     *n_plots*: at most this many validation maneuvers drawn (default: every one).
+    *group*: the report of one analysis group: its maneuvers, its equation-error fits (their σ
+    still from the base fit where the group's are increments), the output-error fits of its
+    maneuvers (the stage's Mach points that hold one of them, ``fit-oe`` runs on the group), and
+    the validation of its maneuvers, scored over them alone.  An unknown group is an error
+    (:class:`~aerofit.errors.NotFoundError`, naming the groups there are).
     """
     from ..report.html import render_report
 
     warnings: list[str] = []
+    members = set(db.group(group)) if group is not None else None
     metas = {r.id: r.meta.to_dict() for r in db.list_maneuvers()}
-    ctx: dict[str, Any] = {"title": title or f"aerofit report: {campaign}", "campaign": _campaign_section(db)}
+    default_title = f"aerofit report: {campaign}" + (f", group {group}" if group is not None else "")
+    ctx: dict[str, Any] = {"title": title or default_title, "campaign": _campaign_section(db, members, group)}
     cal = _latest(db, "calibrate")
     if cal:
-        ctx["calibration"] = _calibration_section(db, cal[0], cal[1])
+        ctx["calibration"] = _calibration_section(db, cal[0], cal[1], members)
     stored, stage = _ee_fits(db)
-    fits = _ordered(stored)
+    all_fits = _ordered(stored)
+    fits = [f for f in all_fits if group is None or f.group == group]
     models: dict[str, Any] = {}
     changes: list[_Change] = []
     if fits:
@@ -838,12 +930,12 @@ def build_report_from_db(db: Any, out: str | Path, *, campaign: str, baseline: A
             warnings.append(f"equation-error time histories not drawn: {exc}")
         if aircraft is not None:
             ctx["ee_histories"] = _ee_histories(db, fits, models, aircraft)
-        ctx["derivatives"], changes = _derivatives(db, fits, baseline, metas, models)
+        ctx["derivatives"], changes = _derivatives(db, fits, baseline, metas, models, all_fits)
     if stage:
-        keep = {k for k, f in stored.items() if f.run_id == stage[0]}
+        keep = {k for k, f in stored.items() if f.run_id == stage[0] and group in (None, f.group)}
         if stage[1].get("increments") and keep:
             ctx["flap_effects"] = _flap_section(stage[1], keep)
-    sources = _oe_sources(db)
+    sources = _oe_sources(db, group, members)
     if sources:
         ctx["output_error"] = _oe_section(sources, metas)
         ee_model = _run_model(db, stage[0], models) if stage else None
@@ -851,11 +943,15 @@ def build_report_from_db(db: Any, out: str | Path, *, campaign: str, baseline: A
     val = _latest(db, "validate")
     if val:
         results = [db.load_result(val[0], f"validate/{m}") for m in
-                   [k.key.split("/", 1)[1] for k in db.results(run_id=val[0]) if k.key.startswith("validate/")]]
+                   [k.key.split("/", 1)[1] for k in db.results(run_id=val[0]) if k.key.startswith("validate/")]
+                   if members is None or m in members]
+        if members is not None:  # the group's maneuvers scored alone
+            val = (val[0], {**val[1], "summary": _validation_summary(results),
+                            "summary_holdout": _validation_summary(results, holdout_only=True)})
         ctx["validation"], ctx["qualification"] = _validation_sections(
             db, val[1], {"baseline": baseline, "updated": updated}, db.aircraft(), results, n_plots, warnings)
-    ctx["provenance"] = _provenance(db)
-    ctx["overview"] = _overview(val, changes, _left_out(db, sources, warnings), bool(fits))
+    ctx["provenance"] = _provenance(db, members)
+    ctx["overview"] = _overview(val, changes, _left_out(db, sources, warnings, group, members), bool(fits))
     ctx["warnings"] = []  # all of them are in the first page's list of what was left out
     return render_report(ctx, out)
 

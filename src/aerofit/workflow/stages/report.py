@@ -11,16 +11,18 @@ from ..workspace import StageRecord, Workspace, fingerprint
 from .blend import model_name as updated_model_name
 
 
-def run(ws: Workspace, baseline: AeroModel, path: Path, model: str | None = None) -> StageRecord:
-    """Write the report of the newest stored stage runs to *path* (always rebuilt)."""
+def run(ws: Workspace, baseline: AeroModel, path: Path, model: str | None = None,
+        group: str | None = None) -> StageRecord:
+    """Write the report of the newest stored stage runs to *path* (always rebuilt); with
+    *group*, the report of that analysis group alone."""
     from ..report import build_report_from_db
 
     upd = model or updated_model_name(ws.campaign)
-    fp = fingerprint("report", [(r.stage, r.run_id) for r in ws.records], time.time())
+    fp = fingerprint("report", [(r.stage, r.run_id) for r in ws.records], time.time(), *([group] if group else []))
 
     def body(run_id: str) -> dict[str, Any]:
         out = build_report_from_db(ws.db, path, campaign=ws.campaign, baseline=baseline,
-                                   updated=ws.stored_model(upd))
-        return {"report": str(out)}
+                                   updated=ws.stored_model(upd), group=group)
+        return {"report": str(out), **({"group": group} if group else {})}
 
     return ws.stage("report", fp, body)
