@@ -79,3 +79,48 @@ def test_derivative_figure_draws_bands_and_baseline():
     assert svg.count("<path") > 10 and "∂Cm/∂α" in svg  # text kept as text
     with pytest.raises(ValueError):
         derivatives_vs_alpha([], "empty")
+
+
+def test_output_error_corrections_move_the_derivative_and_set_its_sigma():
+    """Cm_alpha corrected by +0.2 (σ 0.05) at M 0.4: ∂Cm/∂α = −1.1 + 0.2 − 3.5 (0.4 − 0.5); its
+    variance the correction's σ² plus (M − 0.5)² Var(Cm_alpha_mach) of the equation-error fit
+    (its covariance with Cm_alpha dropped: that parameter is now the output-error estimate)."""
+    from aerofit.report.derivatives import corrected_covariances, corrected_model
+
+    model = _model([0.02, -1.1, -3.5, -22.0, 0.3])
+    cruise = {"flap_deg": 0.0, "gear": "up"}
+    st = nominal_state(np.deg2rad(np.array([0.0, 5.0])), 0.4, cruise)
+    C = np.array([[0.04, -0.3], [-0.3, 4.0]])
+    fits = [FitCovariance(("Cm_alpha", "Cm_alpha_mach"), C)]
+    cm = corrected_model(model, {"Cm_alpha": 0.2, "not_in_model": 1.0})
+    np.testing.assert_allclose(derivative(cm, "Cm", "alpha", st, cruise), -1.1 + 0.2 + 0.35, rtol=1e-9)
+    np.testing.assert_allclose(derivative(cm, "Cm", "qhat", st, cruise), -22.0, rtol=1e-9)  # not corrected
+    assert model.term("Cm_alpha").value == -1.1  # the model itself is left as it was
+    covs = corrected_covariances(fits, {"Cm_alpha": 0.05})
+    np.testing.assert_allclose(derivative_std(cm, "Cm", "alpha", st, cruise, covs), np.sqrt(0.05 ** 2 + 0.01 * 4.0),
+                               rtol=1e-6)
+    nan = corrected_covariances(fits, {"Cm_alpha": float("nan")})
+    assert np.all(np.isnan(derivative_std(cm, "Cm", "alpha", st, cruise, nan)))  # no σ: no band
+
+
+def _drawn_ids(svg: str, prefix: str) -> set[str]:
+    """Ids (hash prefix removed) of the SVG's groups starting with *prefix* that hold a drawn path."""
+    out = set()
+    for gid, body in re.findall(r'<g id="s[0-9a-f]+-([^"]+)">(.*?)</g>', svg, re.S):
+        if gid.startswith(prefix) and re.search(r'<path d="[^"]+"', body):
+            out.add(gid)
+    return out
+
+
+def test_derivative_figure_draws_the_output_error_curve_where_given():
+    alpha = np.linspace(-2, 10, 21)
+    ee = {"mach": 0.4, "value": np.full(21, -1.1), "std": np.full(21, 0.01), "baseline": np.full(21, -1.0)}
+    oe = {**ee, "mach": 0.6, "oe": {"value": np.full(21, -0.9), "std": np.full(21, 0.02)}}
+    no_sigma = {**ee, "mach": 0.7, "oe": {"value": np.full(21, -0.8), "std": np.full(21, np.nan)}}
+    panels = [{"label": "∂Cm/∂α", "alpha_deg": alpha, "curves": [ee, oe, no_sigma]},
+              {"label": "∂Cm/∂q̂", "alpha_deg": alpha, "curves": [ee]}]
+    svg = to_svg(derivatives_vs_alpha(panels, "Cm"), "Cm")
+    assert _drawn_ids(svg, "oe-") == {"oe-0-1", "oe-band-0-1", "oe-0-2"}  # the band only with a σ
+    assert "OE ±2σ" in svg
+    plain = to_svg(derivatives_vs_alpha([{**panels[0], "curves": [ee]}], "Cm"), "Cm")
+    assert not _drawn_ids(plain, "oe-") and "OE ±2σ" not in plain

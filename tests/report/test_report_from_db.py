@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import re
 
+import numpy as np
 from conftest import FIT_EE, FIT_OE, FIXED, NOT_FLOWN, build_report
 from htmltree import Node, parse
 
@@ -126,3 +127,51 @@ def test_every_figure_can_be_opened_enlarged_without_anything_external(validated
     assert "showModal" in code and "#enlarge=" in code and "http" not in code
     assert not list(doc.iter("link")) and not any(n.attrs.get("src", "").startswith(("http", "//"))
                                                   for n in doc.iter())
+
+
+def test_derivative_figures_show_the_output_error_correction(validated_db, tmp_path, monkeypatch):
+    """`fit-oe --each -e Cn_beta -e Cn_r` corrected Cn_beta and Cn_r at each Mach point (one
+    maneuver each): the Cn figure draws, beside the equation-error curves, the corrected model's
+    ∂Cn/∂β and ∂Cn/∂r̂ₛ at each Mach: the fit's value plus the stored correction, with the stored
+    correction's σ (those derivatives involve no other parameter), near the truth the data were
+    made with (tests/estimate/test_output_error.py: 0.1 and −0.15); CY and Cl have none."""
+    from test_output_error import TRUTH
+
+    import aerofit.report.figures as figures
+    from aerofit.store import Database
+
+    drawn: list[tuple[str, list]] = []
+    real = figures.derivatives_vs_alpha
+
+    def capture(panels, title=""):
+        drawn.append((title, panels))
+        return real(panels, title)
+
+    monkeypatch.setattr(figures, "derivatives_vs_alpha", capture)
+    doc = _document(build_report(validated_db, tmp_path / "r.html"))
+    with Database.open(validated_db / "db") as db:
+        oe_run = db.runs("fit-oe")[-1].id
+        avg = db.load_result(oe_run, "output_error/CCGU-lat/mach_average")
+        ee = db.load_result(db.runs("fit-ee")[-1].id, "equation_error/CCGU-lat/Cn")["parameters"]
+    by = {t.split(" ")[0]: p for t, p in drawn}
+    assert set(by) == {"CY", "Cl", "Cn"}
+    for c in ("CY", "Cl"):
+        assert all(cv["oe"] is None for p in by[c] for cv in p["curves"]), c
+    panels = {p["label"]: p for p in by["Cn"]}
+    assert {lab for lab, p in panels.items() if any(cv["oe"] is not None for cv in p["curves"])} == {"∂Cn/∂β",
+                                                                                                  "∂Cn/∂r̂ₛ"}
+    assert len(avg["mach"]) == 2
+    for lab, name in (("∂Cn/∂β", "Cn_beta"), ("∂Cn/∂r̂ₛ", "Cn_r")):
+        p = avg["parameters"][name]
+        for i, m in enumerate(avg["mach"]):
+            cv = next(cv for cv in panels[lab]["curves"] if abs(cv["mach"] - m) < 0.015)
+            std = p["std_total"][i] if p.get("std_total") and p["std_total"][i] is not None else p["std"][i]
+            np.testing.assert_allclose(cv["oe"]["value"], ee[name]["value"] + p["increment"][i], rtol=1e-6)
+            np.testing.assert_allclose(cv["oe"]["std"], std, rtol=1e-6)
+            np.testing.assert_allclose(cv["value"], ee[name]["value"], rtol=1e-6)  # the EE curve beside it
+            assert abs(cv["oe"]["value"][0] - TRUTH[name][2]) < 0.05 * abs(TRUTH[name][2]), (name, m)
+    svg = next(s for s in _section(doc, "derivatives").iter("svg") if s.attrs["aria-label"].startswith("Cn "))
+    gids = {g.attrs["id"].split("-", 1)[1] for g in svg.iter("g") if "-oe-" in g.attrs.get("id", "")}
+    assert {"oe-0-0", "oe-0-1", "oe-band-0-0", "oe-band-0-1"} <= gids  # drawn, with bands
+    fig = next(f for f in _section(doc, "derivatives").iter("figure") if f.find("svg") is svg)
+    assert "∂Cn/∂β, ∂Cn/∂r̂ₛ corrected by output error at M 0.38, 0.53 (fit-oe on CCGU-lat" in fig.find("figcaption").text

@@ -7,6 +7,11 @@ their parameters this is ``dX · θ``, so its variance from a fit's covariance `
 ``dX C dXᵀ``: :func:`derivative_std` sums that over the fits whose estimated parameters act at
 the state (the base fit and the configuration's increment fit, taken as independent).
 
+Where output error corrected parameters (at a Mach point), :func:`corrected_model` gives the
+model with the corrections applied and :func:`corrected_covariances` the covariances of its
+derivative's σ: the corrected parameters' σ from the output-error fit in place of theirs in the
+equation-error covariance.
+
 These are what the report plots and compares; nothing is stored or estimated here.
 """
 
@@ -123,6 +128,33 @@ def derivative_std(model: AeroModel, coefficient: str, variable: str, state: Map
     return np.sqrt(np.clip(var, 0, None)) if used else np.full(dX.shape[0], np.nan)
 
 
+def corrected_model(model: AeroModel, increments: Mapping[str, float]) -> AeroModel:
+    """*model* with each of its parameters named in *increments* moved by that increment (an
+    output-error correction of the equation-error value); names the model lacks are ignored."""
+    known = set(model.parameter_names)
+    names = [n for n in increments if n in known]
+    theta = model.theta.copy()
+    if names:
+        theta[model.parameter_indices(names)] += np.array([float(increments[n]) for n in names])
+    return model.with_theta(theta)
+
+
+def corrected_covariances(fits: Sequence[FitCovariance], stds: Mapping[str, float]) -> list[FitCovariance]:
+    """The covariances for the σ of a derivative of :func:`corrected_model`: each fit's without
+    the corrected parameters, and theirs (σ from the output-error fit, *stds*) as independent
+    of the rest (the output-error fit estimates them with the others held at their values).  A
+    corrected parameter without a finite σ makes the derivative's σ NaN where it acts."""
+    out = []
+    for f in fits:
+        keep = [i for i, n in enumerate(f.names) if n not in stds]
+        if keep:
+            out.append(FitCovariance(tuple(f.names[i] for i in keep), f.cov[np.ix_(keep, keep)]))
+    if stds:
+        var = np.array([float(s) ** 2 if s is not None and np.isfinite(s) else np.nan for s in stds.values()])
+        out.append(FitCovariance(tuple(stds), np.diag(var)))
+    return out
+
+
 def estimated_variables(model: AeroModel, coefficient: str, estimated: set[str]) -> list[str]:
     """The input variables of *coefficient*'s terms with an estimated parameter (model order), the
     flight conditions (Mach, configuration) left out: the derivatives the fits determine."""
@@ -137,5 +169,5 @@ def estimated_variables(model: AeroModel, coefficient: str, estimated: set[str])
     return out
 
 
-__all__ = ["SYMBOLS", "FitCovariance", "derivative", "derivative_std", "design_derivative", "estimated_variables",
-           "label", "nominal_state"]
+__all__ = ["SYMBOLS", "FitCovariance", "corrected_covariances", "corrected_model", "derivative", "derivative_std",
+           "design_derivative", "estimated_variables", "label", "nominal_state"]

@@ -101,10 +101,14 @@ def corrections_vs_mach(mach: Sequence[float], ratios: Mapping[str, Sequence[flo
 
 def derivatives_vs_alpha(panels: Sequence[Mapping[str, Any]], title: str = "") -> Figure:
     """Paper Fig. 2: estimated derivatives against angle of attack, one curve per Mach with its
-    ±2σ band, the baseline model's derivative dashed in the same colour.
+    ±2σ band, the baseline model's derivative dashed in the same colour, and where output error
+    corrected the model at that Mach, the corrected model's derivative dash-dotted with its ±2σ
+    band hatched.
 
     Each panel: ``label`` (axis title), ``alpha_deg`` (n,), ``curves``: list of ``mach``,
-    ``value`` (n,), ``std`` (n,), ``baseline`` (n,) or None.
+    ``value`` (n,), ``std`` (n,), ``baseline`` (n,) or None, and optionally ``oe``: None or
+    ``value`` (n,), ``std`` (n,) of the corrected model.  The corrected curve's SVG group has
+    the id ``oe-P-C`` and its band ``oe-band-P-C`` (panel P, curve C, from 0).
     """
     if not panels:
         raise ValueError("derivatives_vs_alpha: no panel to draw")
@@ -113,7 +117,8 @@ def derivatives_vs_alpha(panels: Sequence[Mapping[str, Any]], title: str = "") -
     fig, axes = plt.subplots(rows, cols, figsize=(2.45 * cols, 1.95 * rows + 0.35), squeeze=False)
     for ax in axes.ravel()[len(panels):]:
         ax.set_visible(False)
-    for ax, p in zip(axes.ravel(), panels, strict=False):
+    any_oe = False
+    for j, (ax, p) in enumerate(zip(axes.ravel(), panels, strict=False)):
         a = np.asarray(p["alpha_deg"], float)
         shown = []
         for i, c in enumerate(p["curves"]):
@@ -124,6 +129,16 @@ def derivatives_vs_alpha(panels: Sequence[Mapping[str, Any]], title: str = "") -
                 ax.fill_between(a, v - 2 * s, v + 2 * s, color=color, alpha=0.22, lw=0)
                 shown += [v - 2 * s, v + 2 * s]
             ax.plot(a, v, color=color, lw=1.3, label=f"M {c['mach']:.2f}")
+            oe = c.get("oe")
+            if oe is not None:
+                any_oe = True
+                ov, os_ = np.asarray(oe["value"], float), np.asarray(oe["std"], float)
+                if np.all(np.isfinite(os_)):
+                    ax.fill_between(a, ov - 2 * os_, ov + 2 * os_, facecolor="none", edgecolor=color, hatch="////",
+                                    alpha=0.5, lw=0).set_gid(f"oe-band-{j}-{i}")
+                    shown += [ov - 2 * os_, ov + 2 * os_]
+                ax.plot(a, ov, color=color, lw=1.3, ls="-.")[0].set_gid(f"oe-{j}-{i}")
+                shown.append(ov)
             if c.get("baseline") is not None:
                 ax.plot(a, np.asarray(c["baseline"], float), color=color, lw=1.0, ls="--")
                 shown.append(np.asarray(c["baseline"], float))
@@ -138,7 +153,8 @@ def derivatives_vs_alpha(panels: Sequence[Mapping[str, Any]], title: str = "") -
         ax.tick_params(labelsize=7)
         ax.grid(alpha=0.3)
         ax.set_xlabel("α [deg]", fontsize=7)
-    axes[0, 0].legend(fontsize=6, loc="best", title="— estimate ±2σ, -- baseline", title_fontsize=6)
+    key = "— EE ±2σ, -· OE ±2σ, -- baseline" if any_oe else "— estimate ±2σ, -- baseline"
+    axes[0, 0].legend(fontsize=6, loc="best", title=key, title_fontsize=6)
     if title:
         fig.suptitle(title, fontsize=9)
     fig.tight_layout()

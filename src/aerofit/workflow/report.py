@@ -523,10 +523,23 @@ def _flown_range(db: Any, ids: Sequence[str], cache: dict[str, tuple[float, floa
 
 
 def _derivatives(db: Any, fits: Sequence[_Fit], baseline: Any, metas: Mapping[str, Mapping[str, Any]],
-                 models: dict[str, Any], all_fits: Sequence[_Fit] | None = None) -> tuple[dict[str, Any], list[_Change]]:
+                 models: dict[str, Any], all_fits: Sequence[_Fit] | None = None,
+                 corrections: Sequence[_Correction] = ()) -> tuple[dict[str, Any], list[_Change]]:
     """The derivative figures of *fits*, and the changes to the baseline; the covariances of
-    *all_fits* (default *fits*) enter the σ (a group's increment fit with its base fit's)."""
-    from ..report.derivatives import FitCovariance, derivative, derivative_std, estimated_variables, label, nominal_state
+    *all_fits* (default *fits*) enter the σ (a group's increment fit with its base fit's).  Where
+    *corrections* (output error) act on a derivative at a Mach of the figure, the corrected
+    model's derivative is drawn beside the equation-error one, with its σ band where the
+    corrections have a σ (:func:`aerofit.report.derivatives.corrected_covariances`)."""
+    from ..report.derivatives import (
+        FitCovariance,
+        corrected_covariances,
+        corrected_model,
+        derivative,
+        derivative_std,
+        estimated_variables,
+        label,
+        nominal_state,
+    )
     from ..report.figures import derivatives_vs_alpha, to_svg
 
     covs = {(f.group, f.coefficient): FitCovariance.from_result(f.result) for f in (all_fits or fits)}
@@ -561,14 +574,28 @@ def _derivatives(db: Any, fits: Sequence[_Fit], baseline: Any, metas: Mapping[st
         grid = np.linspace(lo - np.deg2rad(1.0), hi + np.deg2rad(1.0), 41)
         with_base = (baseline is not None and c in baseline.coefficients
                      and (baseline.force_axes, baseline.moment_axes) == (model.force_axes, model.moment_axes))
+        corrected: dict[float, tuple[Any, list[Any], list[_Correction]]] = {}
+        for m in machs:
+            here = _corrections_at(corrections, model, c, m, config)
+            if here:
+                corrected[m] = (corrected_model(model, {k.parameter: k.increment for k in here}),
+                                corrected_covariances(cov_list, {k.parameter: k.std for k in here}), here)
         panels = []
+        oe_drawn: dict[float, list[str]] = {}
         for v in variables:
             curves: list[dict[str, Any]] = []
             for m in machs:
                 st = nominal_state(grid, m, meta)
-                curves.append({"mach": m, "value": derivative(model, c, v, st, meta),
-                               "std": derivative_std(model, c, v, st, meta, cov_list),
-                               "baseline": derivative(baseline, c, v, st, meta) if with_base else None})
+                value = derivative(model, c, v, st, meta)
+                oe = None
+                if m in corrected:
+                    cm, ccov, _ = corrected[m]
+                    ov = derivative(cm, c, v, st, meta)
+                    if not np.allclose(ov, value, rtol=0, atol=1e-12 * max(1.0, float(np.max(np.abs(value))))):
+                        oe = {"value": ov, "std": derivative_std(cm, c, v, st, meta, ccov)}
+                        oe_drawn.setdefault(m, []).append(label(c, v))
+                curves.append({"mach": m, "value": value, "std": derivative_std(model, c, v, st, meta, cov_list),
+                               "baseline": derivative(baseline, c, v, st, meta) if with_base else None, "oe": oe})
                 at = nominal_state(np.array([mean]), m, meta)
                 if with_base:
                     changes.append(_Change(c, v, g, config, m, mean * DEG, float(derivative(baseline, c, v, at, meta)[0]),
@@ -583,45 +610,95 @@ def _derivatives(db: Any, fits: Sequence[_Fit], baseline: Any, metas: Mapping[st
         figs.append({"title": f"{c}, {config} ({g})",
                      "svg": to_svg(derivatives_vs_alpha(panels, f"{c} — {config} ({g})"), f"{c} derivatives on {g}"),
                      "caption": f"Mach {', '.join(f'{m:.2f}' for m in machs)}"
-                                + ("" if with_base else "; no baseline curve: the baseline model uses other axes")})
+                                + ("" if with_base else "; no baseline curve: the baseline model uses other axes")
+                                + _oe_caption(oe_drawn, corrected)})
     text = ("Each estimated derivative ∂C/∂x of the equation-error model against angle of attack over the range "
             "flown (±1°), at each Mach of the group, per rad or per unit of the nondimensional rate; at the nominal "
             "state (the other inputs zero, the configuration's flap and gear).  Bands ±2σ from the fits' covariance "
             "(scaled to σ total where the calibration was propagated; a configuration's increment fit and the base "
-            "fit taken as independent); dashed: the baseline model (paper Fig. 2).")
+            "fit taken as independent); dashed: the baseline model (paper Fig. 2).  Dash-dot, where output error corrected "
+            "the model at that Mach: the corrected model's derivative, its band (hatched) ±2σ with the correction's σ "
+            "(σ total where propagated) in place of the corrected parameters' equation-error σ.")
     if skipped:
         text += (" Not drawn (no stored model of the fit, no covariance, no Mach number or no angle of attack): "
                  + ", ".join(skipped) + ".")
     return ({"text": text, "flow": figs} if figs or skipped else {}), changes
 
 
-def _apply_oe(changes: list[_Change], sources: Sequence[_OESource], db: Any, models: dict[str, Any],
-              metas: Mapping[str, Mapping[str, Any]], ee_model: Any) -> None:
-    """Where output error corrected a derivative at a Mach point (a term linear in one variable),
-    the change reads the corrected value with the correction's σ (σ total where propagated)."""
+@dataclass(frozen=True)
+class _Correction:
+    """An output-error correction of one parameter at one Mach point of a stored Mach average."""
+
+    parameter: str
+    mach: float
+    configurations: frozenset[str]  # of the maneuvers averaged at the point
+    increment: float
+    std: float  # σ total where propagated, else σ (NaN: none)
+    source: str  # the source's label
+
+
+def _oe_corrections(sources: Sequence[_OESource], metas: Mapping[str, Mapping[str, Any]]) -> list[_Correction]:
+    """The finite corrections of the sources' Mach averages; of several sources' for one parameter,
+    Mach point and set of configurations, the newest (*sources* come oldest first)."""
+    out: dict[tuple[str, float, frozenset[str]], _Correction] = {}
     for src in sources:
         avg = src.mach_average or {}
-        oe_model = _run_model(db, src.run_id, models)
+        mach = avg.get("mach") or []
+        mans = avg.get("maneuvers") or []
         for n, p in avg.get("parameters", {}).items():
-            term = None
-            for mod in (ee_model, oe_model):
-                if mod is not None and n in {t.name for t in mod.terms}:
-                    term = mod.term(n)
-                    break
-            if term is None:
-                continue
-            for i, m in enumerate(avg.get("mach", [])):
+            tots = p.get("std_total") or [None] * len(mach)
+            for i, m in enumerate(mach):
                 inc = p["increment"][i]
-                tot = (p.get("std_total") or [None] * len(avg["mach"]))[i]
-                std = tot if _finite(tot) else p["std"][i]
-                mans = avg.get("maneuvers") or []
-                configs = {str(metas[x].get("configuration")) for x in (mans[i] if i < len(mans) else []) if x in metas}
-                for ch in changes:
-                    if (ch.coefficient == term.coefficient and ch.variable == term.regressor.strip()
-                            and abs(ch.mach - m) < 0.015 and ch.configuration in configs and _finite(inc)):
-                        ch.value += inc
-                        ch.std = float(std) if _finite(std) else math.nan
-                        ch.source = "OE"
+                if not (_finite(inc) and _finite(m)):
+                    continue
+                std = tots[i] if _finite(tots[i]) else p["std"][i]
+                configs = frozenset(str(metas[x].get("configuration")) for x in (mans[i] if i < len(mans) else [])
+                                    if x in metas)
+                out[(n, round(float(m), 2), configs)] = _Correction(n, float(m), configs, float(inc),
+                                                                    float(std) if _finite(std) else math.nan,
+                                                                    src.label)
+    return list(out.values())
+
+
+def _corrections_at(corrections: Sequence[_Correction], model: Any, coefficient: str, mach: float,
+                    configuration: str) -> list[_Correction]:
+    """The corrections of *model*'s parameters of *coefficient* at *mach* (to 0.015) that were
+    estimated on maneuvers of *configuration*."""
+    names = set(model.parameters_of(coefficient))
+    return [k for k in corrections if k.parameter in names and abs(k.mach - mach) < 0.015
+            and configuration in k.configurations]
+
+
+def _oe_caption(drawn: Mapping[float, list[str]], corrected: Mapping[float, tuple[Any, Any, list[_Correction]]]
+                ) -> str:
+    """"; dash-dot: ... corrected by output error at M ... (source)", the Mach points of one list
+    of derivatives and sources together."""
+    by: dict[tuple[tuple[str, ...], tuple[str, ...]], list[float]] = {}
+    for m in sorted(drawn):
+        by.setdefault((tuple(drawn[m]), tuple(sorted({k.source for k in corrected[m][2]}))), []).append(m)
+    return "".join(f"; dash-dot: {', '.join(d)} corrected by output error at M {', '.join(f'{m:.2f}' for m in ms)} "
+                   f"({'; '.join(src)})" for (d, src), ms in by.items())
+
+
+def _apply_oe(changes: list[_Change], sources: Sequence[_OESource], db: Any, models: dict[str, Any],
+              corrections: Sequence[_Correction], ee_model: Any) -> None:
+    """Where output error corrected a derivative at a Mach point (a term linear in one variable),
+    the change reads the corrected value with the correction's σ (σ total where propagated)."""
+    oe_models = [_run_model(db, src.run_id, models) for src in sources]
+    for k in corrections:
+        term = None
+        for mod in (ee_model, *oe_models):
+            if mod is not None and k.parameter in {t.name for t in mod.terms}:
+                term = mod.term(k.parameter)
+                break
+        if term is None:
+            continue
+        for ch in changes:
+            if (ch.coefficient == term.coefficient and ch.variable == term.regressor.strip()
+                    and abs(ch.mach - k.mach) < 0.015 and ch.configuration in k.configurations):
+                ch.value += k.increment
+                ch.std = k.std
+                ch.source = "OE"
 
 
 def _largest_changes(changes: Sequence[_Change]) -> list[list[Any]]:
@@ -917,6 +994,8 @@ def build_report_from_db(db: Any, out: str | Path, *, campaign: str, baseline: A
     if cal:
         ctx["calibration"] = _calibration_section(db, cal[0], cal[1], members)
     stored, stage = _ee_fits(db)
+    sources = _oe_sources(db, group, members)
+    corrections = _oe_corrections(sources, metas)
     all_fits = _ordered(stored)
     fits = [f for f in all_fits if group is None or f.group == group]
     models: dict[str, Any] = {}
@@ -930,16 +1009,15 @@ def build_report_from_db(db: Any, out: str | Path, *, campaign: str, baseline: A
             warnings.append(f"equation-error time histories not drawn: {exc}")
         if aircraft is not None:
             ctx["ee_histories"] = _ee_histories(db, fits, models, aircraft)
-        ctx["derivatives"], changes = _derivatives(db, fits, baseline, metas, models, all_fits)
+        ctx["derivatives"], changes = _derivatives(db, fits, baseline, metas, models, all_fits, corrections)
     if stage:
         keep = {k for k, f in stored.items() if f.run_id == stage[0] and group in (None, f.group)}
         if stage[1].get("increments") and keep:
             ctx["flap_effects"] = _flap_section(stage[1], keep)
-    sources = _oe_sources(db, group, members)
     if sources:
         ctx["output_error"] = _oe_section(sources, metas)
         ee_model = _run_model(db, stage[0], models) if stage else None
-        _apply_oe(changes, sources, db, models, metas, ee_model)
+        _apply_oe(changes, sources, db, models, corrections, ee_model)
     val = _latest(db, "validate")
     if val:
         results = [db.load_result(val[0], f"validate/{m}") for m in
