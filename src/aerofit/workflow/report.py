@@ -766,8 +766,12 @@ def _validation_summary(results: Sequence[Mapping[str, Any]], holdout_only: bool
 
 
 def _validation_sections(db: Any, summary: Mapping[str, Any], models: Mapping[str, Any], aircraft: Any,
-                         results: Sequence[Mapping[str, Any]], n_plots: int | None, warnings: list[str]
+                         results: Sequence[Mapping[str, Any]], n_plots: int | None, warnings: list[str],
+                         flights: Mapping[str, Mapping[str, Any]] | None = None
                          ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The validation and qualification sections; each drawn maneuver flown with *models*,
+    unless *flights* (maneuver id → model label → :class:`~aerofit.validate.compare.FlownManeuver`,
+    the flights the validation run itself made) holds it on the maneuver's samples."""
     from ..report.figures import to_svg, validation_small
     from ..sim import SimModel
     from ..validate.compare import AXES, fly_maneuver
@@ -794,18 +798,27 @@ def _validation_sections(db: Any, summary: Mapping[str, Any], models: Mapping[st
     if n_plots is not None:
         picks = picks[:n_plots]
     sims: dict[str, Any] = {}
-    for lab, mod in models.items():  # compiled once per model (fly_maneuver says why one cannot be)
-        try:
-            sims[lab] = SimModel(aircraft, aero=mod)
-        except AerofitError:
-            sims[lab] = None
+
+    def fly(m: Any, meta: Mapping[str, Any]) -> dict[str, Any]:
+        given = (flights or {}).get(str(m.id)) or {}
+        n = len(np.asarray(m.data.t))
+        if all(lab in given and len(np.asarray(given[lab].t)) == n for lab in models):
+            return {lab: given[lab] for lab in models}  # what the validation flew: nothing to recompute
+        if not sims:
+            for lab, mod in models.items():  # compiled once per model (fly_maneuver says why one cannot be)
+                try:
+                    sims[lab] = SimModel(aircraft, aero=mod)
+                except AerofitError:
+                    sims[lab] = None
+        wind = calibrated_wind_histories(db, [m]).get(str(m.id), np.zeros(3))
+        return {lab: fly_maneuver(mod, aircraft, m.data, meta, label=lab, wind_ned=wind, sim_model=sims[lab])
+                for lab, mod in models.items()}
+
     for v in picks:
         m = db.maneuver(v["maneuver"])
         meta = m.meta.to_dict()
         chans = [c for c in AXES[v["axis"]][:4] if c in m.data]
-        wind = calibrated_wind_histories(db, [m]).get(v["maneuver"], np.zeros(3))
-        flown = {lab: fly_maneuver(mod, aircraft, m.data, meta, label=lab, wind_ned=wind, sim_model=sims[lab])
-                 for lab, mod in models.items()}
+        flown = fly(m, meta)
         if not chans or not all(f.outputs for f in flown.values()):
             continue
         flight = {c: np.asarray(m.data[c], float) for c in chans}
@@ -973,7 +986,8 @@ def _provenance(db: Any, members: set[str] | None = None) -> dict[str, Any]:
 
 
 def build_report_from_db(db: Any, out: str | Path, *, campaign: str, baseline: Any, updated: Any,
-                         title: str | None = None, n_plots: int | None = None, group: str | None = None) -> Path:
+                         title: str | None = None, n_plots: int | None = None, group: str | None = None,
+                         flights: tuple[str, Mapping[str, Mapping[str, Any]]] | None = None) -> Path:
     """Write the HTML report of the stored results in *db* to *out*.
 
     *n_plots*: at most this many validation maneuvers drawn (default: every one).
@@ -982,6 +996,11 @@ def build_report_from_db(db: Any, out: str | Path, *, campaign: str, baseline: A
     maneuvers (the stage's Mach points that hold one of them, ``fit-oe`` runs on the group), and
     the validation of its maneuvers, scored over them alone.  An unknown group is an error
     (:class:`~aerofit.errors.NotFoundError`, naming the groups there are).
+    *flights*: (validation run id, maneuver id → model label → FlownManeuver): the flights that
+    run made of *baseline* and *updated* (``ValidationResult.maneuvers[i].flown``, which the
+    validate stage of a pipeline leaves in memory); where the run is the newest validation, the
+    figures draw them instead of flying the maneuvers again (the same simulation: the report's
+    cost in a pipeline is then drawing alone).  Without it, every maneuver drawn is flown.
     """
     from ..report.html import render_report
 
@@ -1027,7 +1046,8 @@ def build_report_from_db(db: Any, out: str | Path, *, campaign: str, baseline: A
             val = (val[0], {**val[1], "summary": _validation_summary(results),
                             "summary_holdout": _validation_summary(results, holdout_only=True)})
         ctx["validation"], ctx["qualification"] = _validation_sections(
-            db, val[1], {"baseline": baseline, "updated": updated}, db.aircraft(), results, n_plots, warnings)
+            db, val[1], {"baseline": baseline, "updated": updated}, db.aircraft(), results, n_plots, warnings,
+            flights[1] if flights is not None and flights[0] == val[0] else None)
     ctx["provenance"] = _provenance(db, members)
     ctx["overview"] = _overview(val, changes, _left_out(db, sources, warnings, group, members), bool(fits))
     ctx["warnings"] = []  # all of them are in the first page's list of what was left out
