@@ -27,7 +27,7 @@ def test_svg_is_inline_reproducible_and_keeps_its_ids_to_itself():
         refs = set(re.findall(r"url\(#([^)]+)\)", s)) | set(re.findall(r'href="#([^"]+)"', s))
         assert refs and refs <= own  # each SVG's clip paths are its own
     # at most about 400 points a line: a small multiple stays small
-    longest = max(len(re.findall(r"[ML]", d)) for d in re.findall(r'<path d="([^"]+)"', a))
+    longest = max(len(_points(d)) for d in re.findall(r'<path d="([^"]+)"', a))
     assert longest <= 450 and len(a) < 60_000
 
 
@@ -124,3 +124,43 @@ def test_derivative_figure_draws_the_output_error_curve_where_given():
     assert "OE ±2σ" in svg
     plain = to_svg(derivatives_vs_alpha([{**panels[0], "curves": [ee]}], "Cm"), "Cm")
     assert not _drawn_ids(plain, "oe-") and "OE ±2σ" not in plain
+
+
+_TOKEN = re.compile(r"[MLlzZ]|-?(?:\d+\.?\d*|\.\d+)")
+
+
+def _points(d: str) -> list[tuple[float, float]]:
+    """The vertices of an SVG path of M, L, l and z commands (the SVG grammar: ``2.3.6`` is 2.3, .6)."""
+    out, cmd, nums, cur = [], "M", [], (0.0, 0.0)
+    for tok in _TOKEN.findall(d) + ["z"]:
+        if tok in "MLlzZ":
+            cmd, nums = tok, []
+            continue
+        nums.append(float(tok))
+        if len(nums) == 2:
+            cur = (cur[0] + nums[0], cur[1] + nums[1]) if cmd == "l" else (nums[0], nums[1])
+            out.append(cur)
+            nums = []
+    return out
+
+
+def test_svg_is_compact_and_draws_the_same_points():
+    """to_svg writes what matplotlib draws with less: every path's vertices those of matplotlib's
+    own SVG to 0.1 pt, no indentation, no id nothing refers to; a third smaller or more."""
+    import io
+
+    import matplotlib.pyplot as plt
+
+    buf = io.StringIO()
+    with plt.rc_context({"svg.fonttype": "none", "svg.hashsalt": "aerofit"}):
+        _small(0).savefig(buf, format="svg", metadata={"Date": None})
+    raw = buf.getvalue()
+    svg = to_svg(_small(0), "m0", tight=False)
+    raw_d, new_d = re.findall(r'\bd="([^"]*)"', raw), re.findall(r'\bd="([^"]*)"', svg)
+    assert len(raw_d) == len(new_d) > 20
+    for a, b in zip(raw_d, new_d, strict=True):
+        pa, pb = _points(a), _points(b)
+        assert len(pa) == len(pb), (a[:80], b[:80])
+        np.testing.assert_allclose(np.array(pb), np.array(pa), atol=0.1 + 1e-9)
+    assert "\n" not in svg and "> <" not in svg and "line2d_" not in svg and "figure_1" not in svg
+    assert len(svg) < 0.67 * len(raw)

@@ -30,15 +30,67 @@ def to_data_uri(fig: Figure, dpi: int = 90) -> str:
     return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
 
 
+_NUMBER = r"-?\d+(?:\.\d+)?"
+_POLYLINE = re.compile(rf"M({_NUMBER}) ({_NUMBER})((?:L{_NUMBER} {_NUMBER})+)")
+
+
+def _tenths(n: int) -> str:
+    """*n* tenths as the shortest SVG number: 6 → ``.6``, −7 → ``-.7``, 23 → ``2.3``, 10 → ``1``."""
+    sign, n = ("-" if n < 0 else ""), abs(n)
+    whole, frac = divmod(n, 10)
+    return sign + (str(whole) if whole or not frac else "") + (f".{frac}" if frac else "")
+
+
+def _polyline(m: re.Match[str]) -> str:
+    """``M x y L x y ...`` as ``M x y l dx dy ...`` in tenths: the same points (each at the 0.1 pt
+    it was kept to), in about half the characters."""
+    pts = [round(float(v) * 10) for v in re.findall(_NUMBER, m[0])]
+    out = [f"M{_tenths(pts[0])} {_tenths(pts[1])}l"]
+    prev = None
+    for i in range(2, len(pts), 2):
+        for v in (pts[i] - pts[i - 2], pts[i + 1] - pts[i - 1]):
+            t = _tenths(v)
+            out.append(t if prev is not None and (t[0] == "-" or (t[0] == "." and "." in prev)) else " " + t
+                       if prev is not None else t)
+            prev = t
+    return "".join(out)
+
+
 def _round_path(m: re.Match[str]) -> str:
-    return re.sub(r"(\d+\.\d)\d+", r"\1", m[0])
+    """A path's ``d`` to 0.1 pt, written compactly (``M0 275.7L237.6 275.7z``; a polyline in
+    relative steps: the same path)."""
+    d = re.sub(r"(\d+\.\d)\d+", r"\1", m[1])
+    d = re.sub(r"\s*([A-Za-z])\s*", r"\1", d)
+    d = re.sub(r"\s+", " ", d).strip()
+    return 'd="' + (d if "e" in d or "E" in d else _POLYLINE.sub(_polyline, d)) + '"'  # no exponents: plain numbers
+
+
+def _compact_style(m: re.Match[str]) -> str:
+    return 'style="' + re.sub(r"\s*([:;])\s*", r"\1", m[1]).strip().rstrip(";") + '"'
+
+
+# the ids matplotlib gives every group (figure_1, line2d_7, matplotlib.axis_2, ...); a gid set on
+# an artist (tolerance-r, oe-0-1) has a hyphen and is kept, as is every id something refers to
+_AUTO_ID = re.compile(r'\s+id="([A-Za-z][\w.]*_\d+)"')
+
+
+def _compact(text: str) -> str:
+    """*text* (an SVG from matplotlib) without what does not change the drawing: indentation,
+    the automatic ids nothing refers to, spaces in paths and styles, and polylines written in
+    relative steps (the same vertices, to the 0.1 pt the paths are kept to)."""
+    refs = set(re.findall(r"url\(#([^)]+)\)", text)) | set(re.findall(r'href="#([^"]+)"', text))
+    text = _AUTO_ID.sub(lambda m: m[0] if m[1] in refs else "", text)
+    text = re.sub(r'\bd="([^"]*)"', _round_path, text)
+    text = re.sub(r'\bstyle="([^"]*)"', _compact_style, text)
+    return re.sub(r">\s+<", "><", text).strip()
 
 
 def to_svg(fig: Figure, label: str = "", tight: bool = True) -> str:
     """*fig* as an inline ``<svg>`` element for an HTML page (closes the figure).
 
     Text stays text (``svg.fonttype = "none"``), the output is reproducible (fixed hash salt, no
-    date), path coordinates are kept to 0.1 pt (0.04 mm on paper), and every ``id`` is prefixed
+    date), path coordinates are kept to 0.1 pt (0.04 mm on paper), what does not change the
+    drawing is left out (:func:`_compact`), and every ``id`` is prefixed
     with a hash of the figure so that several SVGs in one document never share one (their clip
     paths would clip each other).  The root element gets ``class="report-figure"`` and, with
     *label*, ``aria-label``.  *tight*: crop to the drawn area (``bbox_inches="tight"``; a figure
@@ -51,7 +103,7 @@ def to_svg(fig: Figure, label: str = "", tight: bool = True) -> str:
     text = buf.getvalue()
     text = text[text.index("<svg"):]
     text = re.sub(r"\s*<metadata>.*?</metadata>", "", text, count=1, flags=re.S)
-    text = re.sub(r'\bd="[^"]*"', _round_path, text)
+    text = _compact(text)
     uid = "s" + hashlib.sha256(text.encode()).hexdigest()[:10]
     text = re.sub(r'\bid="([^"]+)"', rf'id="{uid}-\1"', text)
     text = re.sub(r"url\(#([^)]+)\)", rf"url(#{uid}-\1)", text)
