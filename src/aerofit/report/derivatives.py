@@ -70,8 +70,15 @@ def derivative(model: AeroModel, coefficient: str, variable: str, state: Mapping
                meta: Mapping[str, Any] | None) -> np.ndarray:
     """``∂C/∂variable`` of *model* at *state* (n,)."""
     dX, names = design_derivative(model, coefficient, variable, state, meta)
+    return derivative_of(model, coefficient, dX, names)
+
+
+def derivative_of(model: AeroModel, coefficient: str, dX: np.ndarray, names: Sequence[str]) -> np.ndarray:
+    """``dX · θ``: the derivative from *model*'s :func:`design_derivative` (*dX*, *names*), so
+    that one design derivative serves the value, its σ and a corrected model's value (a model
+    with other parameter values has the same design matrix)."""
     if not names:
-        return np.zeros(len(np.atleast_1d(state["alpha"])))
+        return np.zeros(dX.shape[0])
     theta = np.concatenate([np.asarray(t.value, float).ravel() for t in model.terms_of(coefficient)])
     return dX @ theta
 
@@ -112,6 +119,11 @@ def derivative_std(model: AeroModel, coefficient: str, variable: str, state: Map
     """Standard error of ``∂C/∂variable`` at *state* from the covariances of *fits* (independent);
     NaN where none of the fits' parameters is in the model."""
     dX, names = design_derivative(model, coefficient, variable, state, meta)
+    return derivative_std_of(dX, names, fits)
+
+
+def derivative_std_of(dX: np.ndarray, names: Sequence[str], fits: Sequence[FitCovariance]) -> np.ndarray:
+    """:func:`derivative_std` from a :func:`design_derivative` (*dX*, *names*)."""
     col = {n: i for i, n in enumerate(names)}
     var = np.zeros(dX.shape[0])
     used = False
@@ -169,5 +181,5 @@ def estimated_variables(model: AeroModel, coefficient: str, estimated: set[str])
     return out
 
 
-__all__ = ["SYMBOLS", "FitCovariance", "corrected_covariances", "corrected_model", "derivative", "derivative_std",
-           "design_derivative", "estimated_variables", "label", "nominal_state"]
+__all__ = ["SYMBOLS", "FitCovariance", "corrected_covariances", "corrected_model", "derivative", "derivative_of",
+           "derivative_std", "derivative_std_of", "design_derivative", "estimated_variables", "label", "nominal_state"]

@@ -535,7 +535,9 @@ def _derivatives(db: Any, fits: Sequence[_Fit], baseline: Any, metas: Mapping[st
         corrected_covariances,
         corrected_model,
         derivative,
-        derivative_std,
+        derivative_of,
+        derivative_std_of,
+        design_derivative,
         estimated_variables,
         label,
         nominal_state,
@@ -586,21 +588,23 @@ def _derivatives(db: Any, fits: Sequence[_Fit], baseline: Any, metas: Mapping[st
             curves: list[dict[str, Any]] = []
             for m in machs:
                 st = nominal_state(grid, m, meta)
-                value = derivative(model, c, v, st, meta)
+                dX, names = design_derivative(model, c, v, st, meta)  # one for the value, its σ and OE's
+                value = derivative_of(model, c, dX, names)
                 oe = None
                 if m in corrected:
                     cm, ccov, _ = corrected[m]
-                    ov = derivative(cm, c, v, st, meta)
+                    ov = derivative_of(cm, c, dX, names)
                     if not np.allclose(ov, value, rtol=0, atol=1e-12 * max(1.0, float(np.max(np.abs(value))))):
-                        oe = {"value": ov, "std": derivative_std(cm, c, v, st, meta, ccov)}
+                        oe = {"value": ov, "std": derivative_std_of(dX, names, ccov)}
                         oe_drawn.setdefault(m, []).append(label(c, v))
-                curves.append({"mach": m, "value": value, "std": derivative_std(model, c, v, st, meta, cov_list),
+                curves.append({"mach": m, "value": value, "std": derivative_std_of(dX, names, cov_list),
                                "baseline": derivative(baseline, c, v, st, meta) if with_base else None, "oe": oe})
-                at = nominal_state(np.array([mean]), m, meta)
                 if with_base:
+                    at = nominal_state(np.array([mean]), m, meta)
+                    dXa, na = design_derivative(model, c, v, at, meta)
                     changes.append(_Change(c, v, g, config, m, mean * DEG, float(derivative(baseline, c, v, at, meta)[0]),
-                                           float(derivative(model, c, v, at, meta)[0]),
-                                           float(derivative_std(model, c, v, at, meta, cov_list)[0])))
+                                           float(derivative_of(model, c, dXa, na)[0]),
+                                           float(derivative_std_of(dXa, na, cov_list)[0])))
             if all(np.allclose(cv["value"], 0) and (cv["baseline"] is None or np.allclose(cv["baseline"], 0))
                    for cv in curves):
                 continue  # e.g. the slope of a term even in its variable, at zero
