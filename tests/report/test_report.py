@@ -92,8 +92,8 @@ def test_chromium_opens_a_figure_enlarged(validated_report, tmp_path):
     wide in its grid, at least 1.5 times that in a 1400 × 900 window (the dump shows it in the
     dialog, once in the document); without the link the dialog stays closed."""
     html = validated_report.read_text(encoding="utf-8")
-    fid = re.search(r'<figure class="zoomable" id="(validation-fig-\d+)"[^>]*><svg[^>]*aria-label="lat125 validation"',
-                    html)[1]
+    fid = "validation-lat125"  # a maneuver's validation figure has the maneuver's id
+    assert re.search(rf'<figure class="zoomable" id="{fid}"[^>]*><svg[^>]*aria-label="lat125 validation"', html)
     flags = [*_flags(tmp_path), "--window-size=1400,900"]
     dom = subprocess.run([CHROMIUM, *flags, "--dump-dom", f"{validated_report.as_uri()}#enlarge={fid}"],
                          capture_output=True, text=True, timeout=120)

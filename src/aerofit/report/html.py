@@ -84,7 +84,7 @@ def render_report(context: Mapping[str, Any], out: str | Path) -> Path:
 
     Every figure can be opened enlarged in the page (a click, or Enter on the focused figure;
     Esc closes), by a small inline script and the HTML ``<dialog>`` element, so the file stays
-    self-contained; a link to ``#enlarge=ID`` opens the figure of that id (default
+    self-contained; a link to ``#enlarge=ID`` opens the figure of that id (its ``id``, else
     ``SECTION-fig-N``).
     """
     env = jinja2.Environment(

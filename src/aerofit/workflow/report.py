@@ -2,9 +2,9 @@
 
 Everything comes from the stored results, so ``aerofit report`` after ``aerofit run`` rebuilds
 the same file without recomputing anything but what it draws: the validation time histories
-(every validated maneuver re-flown with the stored models: cheap, and the report then shows
-exactly the models in the database) and the derivatives of the stored models against angle
-of attack.
+(every validated maneuver flown again with the stored models, so the report shows exactly the
+models in the database; in a pipeline, the report stage draws the flights the validate stage
+has just made instead) and the derivatives of the stored models against angle of attack.
 
 Which results: the newest successful run of each stage of ``aerofit run``; and the fits of
 ``aerofit fit-ee`` / ``fit-oe`` (runs of stage ``fit-ee`` / ``fit-oe``), so a database worked
@@ -19,6 +19,7 @@ scores per axis and set, qualification checks, the largest changes to the baseli
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -839,7 +840,7 @@ def _validation_sections(db: Any, summary: Mapping[str, Any], models: Mapping[st
             caption.append("shaded: Part 60 " + ", ".join(
                 f"{tests[ch]} {ch} ±{bands[ch]:.3g} {_SCALES[ch][1]}" for ch in bands))
         multiples.append({"title": f"{v['maneuver']}{held}", "svg": to_svg(fig, f"{v['maneuver']} validation", tight=False),
-                          "caption": "; ".join(caption)})
+                          "caption": "; ".join(caption), "id": "validation-" + re.sub(r"[^\w.-]", "-", v["maneuver"])})
     validation = {"text": "Every PID maneuver flown with the original (baseline) and the updated model, trimmed at "
                           "the recorded initial condition and driven by the recorded surfaces; mean Theil F [%] over "
                           "the channels of the maneuver's axis.  Below, every validated maneuver: flight (black), "
