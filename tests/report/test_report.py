@@ -111,3 +111,51 @@ def test_chromium_opens_a_figure_enlarged(validated_report, tmp_path):
     closed = subprocess.run([CHROMIUM, *flags, "--dump-dom", validated_report.as_uri()], capture_output=True,
                             text=True, timeout=120)
     assert " open" not in re.search(r'<dialog id="figure-zoom"[^>]*>', closed.stdout)[0]
+
+
+@needs_chromium
+def test_chromium_draws_the_compact_svg_as_matplotlibs_own(tmp_path):
+    """to_svg's compact SVG (relative steps, no indentation, no unreferenced ids) draws what
+    matplotlib's own SVG of the same figure draws with its paths cut to 0.1 pt (what the report
+    wrote before the compaction): the two screenshots agree pixel for pixel, to anti-aliasing
+    shades (8 of 255; up to 32 on a few edge pixels)."""
+    import io
+
+    import matplotlib.pyplot as plt
+    from PIL import Image
+
+    from aerofit.report.figures import derivatives_vs_alpha, to_svg, validation_small
+
+    t = np.linspace(100.0, 110.0, 2001)
+    y = {c: np.sin(t + k) for k, c in enumerate(("p", "r", "phi"))}
+
+    def figures():
+        a = np.linspace(-2, 10, 41)
+        curve = {"mach": 0.4, "value": -1.1 + 0.01 * a, "std": np.full(41, 0.01), "baseline": np.full(41, -1.0),
+                 "oe": {"value": -1.0 + 0.01 * a, "std": np.full(41, 0.02)}}
+        return [validation_small(t, list(y), y, {c: 0.9 * v for c, v in y.items()}, y, title="m", bands={"p": 0.1}),
+                derivatives_vs_alpha([{"label": "∂Cm/∂α", "alpha_deg": a, "curves": [curve]}] * 2, "Cm")]
+
+    def own(fig):
+        buf = io.StringIO()
+        with plt.rc_context({"svg.fonttype": "none", "svg.hashsalt": "aerofit"}):
+            fig.savefig(buf, format="svg", metadata={"Date": None})
+        plt.close(fig)
+        text = buf.getvalue()
+        return re.sub(r'\bd="[^"]*"', lambda m: re.sub(r"(\d+\.\d)\d+", r"\1", m[0]), text[text.index("<svg"):])
+
+    pages = {"own": [own(f) for f in figures()], "compact": [to_svg(f, tight=False) for f in figures()]}
+    shots = {}
+    for name, svgs in pages.items():
+        page = tmp_path / f"{name}.html"
+        page.write_text("<!DOCTYPE html><html><body style='margin:0'>" + "".join(f"<div>{s.strip()}</div>" for s in svgs)
+                        + "</body></html>", encoding="utf-8")
+        png = tmp_path / f"{name}.png"
+        subprocess.run([CHROMIUM, *_flags(tmp_path), f"--screenshot={png}", "--window-size=900,1000", page.as_uri()],
+                       capture_output=True, timeout=120)
+        shots[name] = np.asarray(Image.open(png).convert("L"), float)
+    assert shots["own"].shape == shots["compact"].shape
+    assert shots["own"].min() < 100  # something is drawn
+    diff = np.abs(shots["own"] - shots["compact"])
+    # relative steps are summed by the renderer in single precision: a few edge pixels shade apart
+    assert diff.max() <= 32 and (diff > 8).sum() <= 20, ((diff > 8).sum(), diff.max())

@@ -30,8 +30,8 @@ def to_data_uri(fig: Figure, dpi: int = 90) -> str:
     return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
 
 
-_NUMBER = r"-?\d+(?:\.\d+)?"
-_POLYLINE = re.compile(rf"M({_NUMBER}) ({_NUMBER})((?:L{_NUMBER} {_NUMBER})+)")
+_PATH_TOKEN = re.compile(r"[A-Za-z]|-?\d+(?:\.\d+)?")
+_PLAIN_PATH = re.compile(r"(?:[A-DF-Za-df-z]|-?\d+(?:\.\d+)?|\s)*")  # no exponent (e, E)
 
 
 def _tenths(n: int) -> str:
@@ -41,28 +41,68 @@ def _tenths(n: int) -> str:
     return sign + (str(whole) if whole or not frac else "") + (f".{frac}" if frac else "")
 
 
-def _polyline(m: re.Match[str]) -> str:
-    """``M x y L x y ...`` as ``M x y l dx dy ...`` in tenths: the same points (each at the 0.1 pt
-    it was kept to), in about half the characters."""
-    pts = [round(float(v) * 10) for v in re.findall(_NUMBER, m[0])]
-    out = [f"M{_tenths(pts[0])} {_tenths(pts[1])}l"]
-    prev = None
-    for i in range(2, len(pts), 2):
-        for v in (pts[i] - pts[i - 2], pts[i + 1] - pts[i - 1]):
-            t = _tenths(v)
-            out.append(t if prev is not None and (t[0] == "-" or (t[0] == "." and "." in prev)) else " " + t
-                       if prev is not None else t)
-            prev = t
-    return "".join(out)
+def _truncated(token: str) -> int:
+    """A plain decimal number in tenths, the digits after the first decimal cut (``-57.09`` → −570)."""
+    neg = token[0] == "-"
+    whole, _, frac = (token[1:] if neg else token).partition(".")
+    n = int(whole) * 10 + (int(frac[0]) if frac else 0)
+    return -n if neg else n
 
 
 def _round_path(m: re.Match[str]) -> str:
-    """A path's ``d`` to 0.1 pt, written compactly (``M0 275.7L237.6 275.7z``; a polyline in
-    relative steps: the same path)."""
-    d = re.sub(r"(\d+\.\d)\d+", r"\1", m[1])
-    d = re.sub(r"\s*([A-Za-z])\s*", r"\1", d)
-    d = re.sub(r"\s+", " ", d).strip()
-    return 'd="' + (d if "e" in d or "E" in d else _POLYLINE.sub(_polyline, d)) + '"'  # no exponents: plain numbers
+    """A path's ``d`` to 0.1 pt, written compactly: ``M0 275.7L237.6 275.7z``, the line segments
+    that follow a point in relative steps (``M55.8 -220.6l0 2.3.6-.7``, the SVG grammar): the same
+    vertices, to the 0.1 pt kept, in about half the characters.  A path with anything but
+    commands and plain decimal numbers (an exponent) is only cut to 0.1 pt."""
+    d = m[1]
+    if not _PLAIN_PATH.fullmatch(d):
+        return 'd="' + re.sub(r"\s+", " ", re.sub(r"(\d+\.\d)\d+", r"\1", d)).strip() + '"'
+    out: list[str] = []
+    prev = ""  # the last number written ("" after a command letter)
+    last: tuple[int, int] | None = None  # the current point, where the last command was M, L or l
+    relative = False  # the last command written is l
+    cmd = ""
+    nums: list[int] = []
+
+    def number(t: str) -> None:
+        nonlocal prev
+        out.append(t if not prev or t[0] == "-" or (t[0] == "." and "." in prev) else " " + t)
+        prev = t
+
+    def flush() -> None:
+        nonlocal last, prev, relative
+        if cmd in ("L", "M") and len(nums) % 2 == 0 and nums:
+            pts = nums
+            if cmd == "L" and last is not None:
+                if not relative:
+                    out.append("l")
+                    prev, relative = "", True
+                for i in range(0, len(pts), 2):
+                    number(_tenths(pts[i] - last[0]))
+                    number(_tenths(pts[i + 1] - last[1]))
+                    last = (pts[i], pts[i + 1])
+                return
+            out.append(cmd)
+            prev, relative = "", False
+            for v in pts:
+                number(_tenths(v))
+            last = (pts[-2], pts[-1])
+            return
+        if cmd:
+            out.append(cmd)
+            prev, relative = "", False
+            for v in nums:
+                number(_tenths(v))
+        last = None
+
+    for tok in _PATH_TOKEN.findall(d):
+        if tok.isalpha():
+            flush()
+            cmd, nums = tok, []
+        else:
+            nums.append(_truncated(tok))
+    flush()
+    return 'd="' + "".join(out) + '"'
 
 
 def _compact_style(m: re.Match[str]) -> str:
