@@ -83,3 +83,79 @@ def test_chromium_draws_every_figure_and_the_first_page_fits_one_screen(validate
                    timeout=120)
     data = png.read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20000  # a real, non-blank page
+
+
+@needs_chromium
+def test_chromium_opens_a_figure_enlarged(validated_report, tmp_path):
+    """``#enlarge=ID`` opens the figure of that id in the page's dialog (the function a click
+    calls), scaled up to the window: the small multiple of one maneuver's validation, 300 px
+    wide in its grid, at least 1.5 times that in a 1400 × 900 window (the dump shows it in the
+    dialog, once in the document); without the link the dialog stays closed."""
+    html = validated_report.read_text(encoding="utf-8")
+    fid = "validation-lat125"  # a maneuver's validation figure has the maneuver's id
+    assert re.search(rf'<figure class="zoomable" id="{fid}"[^>]*><svg[^>]*aria-label="lat125 validation"', html)
+    flags = [*_flags(tmp_path), "--window-size=1400,900"]
+    dom = subprocess.run([CHROMIUM, *flags, "--dump-dom", f"{validated_report.as_uri()}#enlarge={fid}"],
+                         capture_output=True, text=True, timeout=120)
+    dialog = re.search(r"<dialog[^>]*>.*?</dialog>", dom.stdout, re.S)
+    assert dialog, dom.stdout[-500:]
+    head = re.match(r"<dialog[^>]*>", dialog[0])[0]
+    assert " open" in head and f'data-figure="{fid}"' in head, head
+    assert 'aria-label="lat125 validation"' in dialog[0]  # the figure itself is in the dialog
+    assert dom.stdout.count('aria-label="lat125 validation"') == 1  # moved, not copied
+    inline = int(re.search(r'data-inline-width="(\d+)"', head)[1])
+    shown = int(re.search(r'data-width="(\d+)"', head)[1])
+    assert 200 < inline < 500 and 1.5 * inline <= shown <= 1400, head
+    console = [ln for ln in dom.stderr.splitlines() if ":CONSOLE" in ln]
+    assert not console, console
+    closed = subprocess.run([CHROMIUM, *flags, "--dump-dom", validated_report.as_uri()], capture_output=True,
+                            text=True, timeout=120)
+    assert " open" not in re.search(r'<dialog id="figure-zoom"[^>]*>', closed.stdout)[0]
+
+
+@needs_chromium
+def test_chromium_draws_the_compact_svg_as_matplotlibs_own(tmp_path):
+    """to_svg's compact SVG (relative steps, no indentation, no unreferenced ids) draws what
+    matplotlib's own SVG of the same figure draws with its paths cut to 0.1 pt (what the report
+    wrote before the compaction): the two screenshots agree pixel for pixel, to anti-aliasing
+    shades (8 of 255; up to 32 on a few edge pixels)."""
+    import io
+
+    import matplotlib.pyplot as plt
+    from PIL import Image
+
+    from aerofit.report.figures import derivatives_vs_alpha, to_svg, validation_small
+
+    t = np.linspace(100.0, 110.0, 2001)
+    y = {c: np.sin(t + k) for k, c in enumerate(("p", "r", "phi"))}
+
+    def figures():
+        a = np.linspace(-2, 10, 41)
+        curve = {"mach": 0.4, "value": -1.1 + 0.01 * a, "std": np.full(41, 0.01), "baseline": np.full(41, -1.0),
+                 "oe": {"value": -1.0 + 0.01 * a, "std": np.full(41, 0.02)}}
+        return [validation_small(t, list(y), y, {c: 0.9 * v for c, v in y.items()}, y, title="m", bands={"p": 0.1}),
+                derivatives_vs_alpha([{"label": "∂Cm/∂α", "alpha_deg": a, "curves": [curve]}] * 2, "Cm")]
+
+    def own(fig):
+        buf = io.StringIO()
+        with plt.rc_context({"svg.fonttype": "none", "svg.hashsalt": "aerofit"}):
+            fig.savefig(buf, format="svg", metadata={"Date": None})
+        plt.close(fig)
+        text = buf.getvalue()
+        return re.sub(r'\bd="[^"]*"', lambda m: re.sub(r"(\d+\.\d)\d+", r"\1", m[0]), text[text.index("<svg"):])
+
+    pages = {"own": [own(f) for f in figures()], "compact": [to_svg(f, tight=False) for f in figures()]}
+    shots = {}
+    for name, svgs in pages.items():
+        page = tmp_path / f"{name}.html"
+        page.write_text("<!DOCTYPE html><html><body style='margin:0'>" + "".join(f"<div>{s.strip()}</div>" for s in svgs)
+                        + "</body></html>", encoding="utf-8")
+        png = tmp_path / f"{name}.png"
+        subprocess.run([CHROMIUM, *_flags(tmp_path), f"--screenshot={png}", "--window-size=900,1000", page.as_uri()],
+                       capture_output=True, timeout=120)
+        shots[name] = np.asarray(Image.open(png).convert("L"), float)
+    assert shots["own"].shape == shots["compact"].shape
+    assert shots["own"].min() < 100  # something is drawn
+    diff = np.abs(shots["own"] - shots["compact"])
+    # relative steps are summed by the renderer in single precision: a few edge pixels shade apart
+    assert diff.max() <= 32 and (diff > 8).sum() <= 20, ((diff > 8).sum(), diff.max())

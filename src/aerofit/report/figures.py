@@ -30,15 +30,107 @@ def to_data_uri(fig: Figure, dpi: int = 90) -> str:
     return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
 
 
+_PATH_TOKEN = re.compile(r"[A-Za-z]|-?\d+(?:\.\d+)?")
+_PLAIN_PATH = re.compile(r"(?:[A-DF-Za-df-z]|-?\d+(?:\.\d+)?|\s)*")  # no exponent (e, E)
+
+
+def _tenths(n: int) -> str:
+    """*n* tenths as the shortest SVG number: 6 → ``.6``, −7 → ``-.7``, 23 → ``2.3``, 10 → ``1``."""
+    sign, n = ("-" if n < 0 else ""), abs(n)
+    whole, frac = divmod(n, 10)
+    return sign + (str(whole) if whole or not frac else "") + (f".{frac}" if frac else "")
+
+
+def _truncated(token: str) -> int:
+    """A plain decimal number in tenths, the digits after the first decimal cut (``-57.09`` → −570)."""
+    neg = token[0] == "-"
+    whole, _, frac = (token[1:] if neg else token).partition(".")
+    n = int(whole) * 10 + (int(frac[0]) if frac else 0)
+    return -n if neg else n
+
+
 def _round_path(m: re.Match[str]) -> str:
-    return re.sub(r"(\d+\.\d)\d+", r"\1", m[0])
+    """A path's ``d`` to 0.1 pt, written compactly: ``M0 275.7L237.6 275.7z``, the line segments
+    that follow a point in relative steps (``M55.8 -220.6l0 2.3.6-.7``, the SVG grammar): the same
+    vertices, to the 0.1 pt kept, in about half the characters.  A path with anything but
+    commands and plain decimal numbers (an exponent) is only cut to 0.1 pt."""
+    d = m[1]
+    if not _PLAIN_PATH.fullmatch(d):
+        return 'd="' + re.sub(r"\s+", " ", re.sub(r"(\d+\.\d)\d+", r"\1", d)).strip() + '"'
+    out: list[str] = []
+    prev = ""  # the last number written ("" after a command letter)
+    last: tuple[int, int] | None = None  # the current point, where the last command was M, L or l
+    relative = False  # the last command written is l
+    cmd = ""
+    nums: list[int] = []
+
+    def number(t: str) -> None:
+        nonlocal prev
+        out.append(t if not prev or t[0] == "-" or (t[0] == "." and "." in prev) else " " + t)
+        prev = t
+
+    def flush() -> None:
+        nonlocal last, prev, relative
+        if cmd in ("L", "M") and len(nums) % 2 == 0 and nums:
+            pts = nums
+            if cmd == "L" and last is not None:
+                if not relative:
+                    out.append("l")
+                    prev, relative = "", True
+                for i in range(0, len(pts), 2):
+                    number(_tenths(pts[i] - last[0]))
+                    number(_tenths(pts[i + 1] - last[1]))
+                    last = (pts[i], pts[i + 1])
+                return
+            out.append(cmd)
+            prev, relative = "", False
+            for v in pts:
+                number(_tenths(v))
+            last = (pts[-2], pts[-1])
+            return
+        if cmd:
+            out.append(cmd)
+            prev, relative = "", False
+            for v in nums:
+                number(_tenths(v))
+        last = None
+
+    for tok in _PATH_TOKEN.findall(d):
+        if tok.isalpha():
+            flush()
+            cmd, nums = tok, []
+        else:
+            nums.append(_truncated(tok))
+    flush()
+    return 'd="' + "".join(out) + '"'
+
+
+def _compact_style(m: re.Match[str]) -> str:
+    return 'style="' + re.sub(r"\s*([:;])\s*", r"\1", m[1]).strip().rstrip(";") + '"'
+
+
+# the ids matplotlib gives every group (figure_1, line2d_7, matplotlib.axis_2, ...); a gid set on
+# an artist (tolerance-r, oe-0-1) has a hyphen and is kept, as is every id something refers to
+_AUTO_ID = re.compile(r'\s+id="([A-Za-z][\w.]*_\d+)"')
+
+
+def _compact(text: str) -> str:
+    """*text* (an SVG from matplotlib) without what does not change the drawing: indentation,
+    the automatic ids nothing refers to, spaces in paths and styles, and polylines written in
+    relative steps (the same vertices, to the 0.1 pt the paths are kept to)."""
+    refs = set(re.findall(r"url\(#([^)]+)\)", text)) | set(re.findall(r'href="#([^"]+)"', text))
+    text = _AUTO_ID.sub(lambda m: m[0] if m[1] in refs else "", text)
+    text = re.sub(r'\bd="([^"]*)"', _round_path, text)
+    text = re.sub(r'\bstyle="([^"]*)"', _compact_style, text)
+    return re.sub(r">\s+<", "><", text).strip()
 
 
 def to_svg(fig: Figure, label: str = "", tight: bool = True) -> str:
     """*fig* as an inline ``<svg>`` element for an HTML page (closes the figure).
 
     Text stays text (``svg.fonttype = "none"``), the output is reproducible (fixed hash salt, no
-    date), path coordinates are kept to 0.1 pt (0.04 mm on paper), and every ``id`` is prefixed
+    date), path coordinates are kept to 0.1 pt (0.04 mm on paper), what does not change the
+    drawing is left out (:func:`_compact`), and every ``id`` is prefixed
     with a hash of the figure so that several SVGs in one document never share one (their clip
     paths would clip each other).  The root element gets ``class="report-figure"`` and, with
     *label*, ``aria-label``.  *tight*: crop to the drawn area (``bbox_inches="tight"``; a figure
@@ -51,7 +143,7 @@ def to_svg(fig: Figure, label: str = "", tight: bool = True) -> str:
     text = buf.getvalue()
     text = text[text.index("<svg"):]
     text = re.sub(r"\s*<metadata>.*?</metadata>", "", text, count=1, flags=re.S)
-    text = re.sub(r'\bd="[^"]*"', _round_path, text)
+    text = _compact(text)
     uid = "s" + hashlib.sha256(text.encode()).hexdigest()[:10]
     text = re.sub(r'\bid="([^"]+)"', rf'id="{uid}-\1"', text)
     text = re.sub(r"url\(#([^)]+)\)", rf"url(#{uid}-\1)", text)
@@ -101,10 +193,14 @@ def corrections_vs_mach(mach: Sequence[float], ratios: Mapping[str, Sequence[flo
 
 def derivatives_vs_alpha(panels: Sequence[Mapping[str, Any]], title: str = "") -> Figure:
     """Paper Fig. 2: estimated derivatives against angle of attack, one curve per Mach with its
-    ±2σ band, the baseline model's derivative dashed in the same colour.
+    ±2σ band, the baseline model's derivative dashed in the same colour, and where output error
+    corrected the model at that Mach, the corrected model's derivative dash-dotted with its ±2σ
+    band hatched.
 
     Each panel: ``label`` (axis title), ``alpha_deg`` (n,), ``curves``: list of ``mach``,
-    ``value`` (n,), ``std`` (n,), ``baseline`` (n,) or None.
+    ``value`` (n,), ``std`` (n,), ``baseline`` (n,) or None, and optionally ``oe``: None or
+    ``value`` (n,), ``std`` (n,) of the corrected model.  The corrected curve's SVG group has
+    the id ``oe-P-C`` and its band ``oe-band-P-C`` (panel P, curve C, from 0).
     """
     if not panels:
         raise ValueError("derivatives_vs_alpha: no panel to draw")
@@ -113,7 +209,8 @@ def derivatives_vs_alpha(panels: Sequence[Mapping[str, Any]], title: str = "") -
     fig, axes = plt.subplots(rows, cols, figsize=(2.45 * cols, 1.95 * rows + 0.35), squeeze=False)
     for ax in axes.ravel()[len(panels):]:
         ax.set_visible(False)
-    for ax, p in zip(axes.ravel(), panels, strict=False):
+    any_oe = False
+    for j, (ax, p) in enumerate(zip(axes.ravel(), panels, strict=False)):
         a = np.asarray(p["alpha_deg"], float)
         shown = []
         for i, c in enumerate(p["curves"]):
@@ -124,6 +221,16 @@ def derivatives_vs_alpha(panels: Sequence[Mapping[str, Any]], title: str = "") -
                 ax.fill_between(a, v - 2 * s, v + 2 * s, color=color, alpha=0.22, lw=0)
                 shown += [v - 2 * s, v + 2 * s]
             ax.plot(a, v, color=color, lw=1.3, label=f"M {c['mach']:.2f}")
+            oe = c.get("oe")
+            if oe is not None:
+                any_oe = True
+                ov, os_ = np.asarray(oe["value"], float), np.asarray(oe["std"], float)
+                if np.all(np.isfinite(os_)):
+                    ax.fill_between(a, ov - 2 * os_, ov + 2 * os_, facecolor="none", edgecolor=color, hatch="////",
+                                    alpha=0.5, lw=0).set_gid(f"oe-band-{j}-{i}")
+                    shown += [ov - 2 * os_, ov + 2 * os_]
+                ax.plot(a, ov, color=color, lw=1.3, ls="-.")[0].set_gid(f"oe-{j}-{i}")
+                shown.append(ov)
             if c.get("baseline") is not None:
                 ax.plot(a, np.asarray(c["baseline"], float), color=color, lw=1.0, ls="--")
                 shown.append(np.asarray(c["baseline"], float))
@@ -138,7 +245,8 @@ def derivatives_vs_alpha(panels: Sequence[Mapping[str, Any]], title: str = "") -
         ax.tick_params(labelsize=7)
         ax.grid(alpha=0.3)
         ax.set_xlabel("α [deg]", fontsize=7)
-    axes[0, 0].legend(fontsize=6, loc="best", title="— estimate ±2σ, -- baseline", title_fontsize=6)
+    key = "— EE ±2σ, -· OE ±2σ, -- baseline" if any_oe else "— estimate ±2σ, -- baseline"
+    axes[0, 0].legend(fontsize=6, loc="best", title=key, title_fontsize=6)
     if title:
         fig.suptitle(title, fontsize=9)
     fig.tight_layout()

@@ -2,9 +2,9 @@
 
 Everything comes from the stored results, so ``aerofit report`` after ``aerofit run`` rebuilds
 the same file without recomputing anything but what it draws: the validation time histories
-(every validated maneuver re-flown with the stored models: cheap, and the report then shows
-exactly the models in the database) and the derivatives of the stored models against angle
-of attack.
+(every validated maneuver flown again with the stored models, so the report shows exactly the
+models in the database; in a pipeline, the report stage draws the flights the validate stage
+has just made instead) and the derivatives of the stored models against angle of attack.
 
 Which results: the newest successful run of each stage of ``aerofit run``; and the fits of
 ``aerofit fit-ee`` / ``fit-oe`` (runs of stage ``fit-ee`` / ``fit-oe``), so a database worked
@@ -19,6 +19,7 @@ scores per axis and set, qualification checks, the largest changes to the baseli
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -128,18 +129,45 @@ class _OESource:
     failures: list[str] = field(default_factory=list)
 
 
-def _oe_sources(db: Any) -> list[_OESource]:
+def _mach_points(avg: Mapping[str, Any] | None, members: set[str]) -> dict[str, Any] | None:
+    """The Mach points of a stored Mach average (``MachAverage.to_dict``) whose maneuvers include
+    one of *members*: the corrections that apply to a group's maneuvers (averaged, as stored, over
+    every maneuver of the point).  None where none does."""
+    if not avg or not avg.get("mach"):
+        return None
+    mans = avg.get("maneuvers")
+    if not mans:
+        return dict(avg)
+    keep = [i for i, ms in enumerate(mans) if members & set(ms)]
+    if not keep:
+        return None
+    def pick(v: Any) -> Any:
+        return [v[i] for i in keep] if isinstance(v, list) and len(v) == len(avg["mach"]) else v
+    out = {k: pick(v) for k, v in avg.items() if k not in ("parameters", "excluded")}
+    out["parameters"] = {n: {k: pick(v) for k, v in p.items()} for n, p in avg.get("parameters", {}).items()}
+    out["excluded"] = [e for e in avg.get("excluded", []) if str(e).partition(":")[0] in members]
+    return out
+
+
+def _oe_sources(db: Any, group: str | None = None, members: set[str] | None = None) -> list[_OESource]:
     """The output-error stage's newest successful run, and the newest ``fit-oe`` run per group
-    (or maneuver list), oldest first."""
+    (or maneuver list), oldest first.  With *group*: the stage's fits of the group's maneuvers
+    (*members*) and its Mach points that hold one of them, and the ``fit-oe`` runs on *group*."""
     out: list[tuple[str, _OESource]] = []
     stage = _latest(db, "output_error")
     if stage:
         run = db.run(stage[0])
-        src = _OESource(run.id, "output_error", f"aerofit run (run {run.id})",
-                        mach_average=stage[1].get("mach_average"), failures=list(stage[1].get("failed", [])))
+        avg = stage[1].get("mach_average")
+        failed = list(stage[1].get("failed", []))
+        if members is not None:
+            avg = _mach_points(avg, members)
+            failed = [f for f in failed if str(f).partition(":")[0] in members]
+        src = _OESource(run.id, "output_error", f"aerofit run (run {run.id})", mach_average=avg, failures=failed)
         for mid, r in stage[1].get("maneuvers", {}).items():
-            src.fits[mid] = r
-        out.append((run.started_at, src))
+            if members is None or mid in members:
+                src.fits[mid] = r
+        if src.fits or members is None:
+            out.append((run.started_at, src))
     newest: dict[str, tuple[str, _OESource]] = {}
     for run in db.runs("fit-oe"):
         if run.status not in ("ok", "partial"):
@@ -148,6 +176,8 @@ def _oe_sources(db: Any) -> list[_OESource]:
         if not keys:
             continue
         target = keys[0].split("/")[1]
+        if group is not None and target != group:
+            continue
         src = _OESource(run.id, "fit-oe", f"fit-oe on {target} (run {run.id})")
         for k in keys:
             what = k.split("/", 2)[2]
@@ -164,18 +194,24 @@ def _oe_sources(db: Any) -> list[_OESource]:
 
 
 # ---- sections -------------------------------------------------------------------------------
-def _campaign_section(db: Any) -> dict[str, Any]:
-    recs = db.list_maneuvers()
+def _campaign_section(db: Any, members: set[str] | None = None, group: str | None = None) -> dict[str, Any]:
+    """The maneuvers and analysis groups; with *group*, that group and its maneuvers (*members*) only."""
+    recs = [r for r in db.list_maneuvers() if members is None or r.id in members]
     rows = [[r.id, r.meta.maneuver_type, r.meta.configuration, _num(r.meta.mach_nominal, 3),
              _num(r.meta.altitude_nominal, 5), r.meta.block, _num(r.duration, 3)] for r in recs]
-    groups = [[g, len(db.group(g)), db.group_description(g)] for g in sorted(db.groups())]
+    groups = [[g, len(db.group(g)), db.group_description(g)] for g in sorted(db.groups()) if group in (None, g)]
     return {"text": f"{len(recs)} maneuvers in {len(groups)} analysis groups.",
             "tables": [{"title": "Analysis groups", "columns": ["group", "maneuvers", "description"], "rows": groups},
                        {"title": "Maneuvers", "columns": ["id", "type", "configuration", "Mach", "altitude [m]",
                                                           "block", "duration [s]"], "rows": rows}]}
 
 
-def _calibration_section(db: Any, run_id: str, summary: Mapping[str, Any]) -> dict[str, Any]:
+def _calibration_section(db: Any, run_id: str, summary: Mapping[str, Any], members: set[str] | None = None
+                         ) -> dict[str, Any]:
+    """The calibration per block; with *members* (a group's maneuvers), the blocks holding one of them."""
+    if members is not None:
+        summary = {**summary, "blocks": {b: r for b, r in summary.get("blocks", {}).items()
+                                         if members & set(r.get("maneuvers") or [])}}
     rows = []
     names: list[str] = []
     for r in summary.get("blocks", {}).values():
@@ -186,14 +222,15 @@ def _calibration_section(db: Any, run_id: str, summary: Mapping[str, Any]) -> di
         est = r.get("estimates", {})
         rows.append([b, "yes" if r.get("success") else "FAILED"]
                     + [nf.estimate(est[n]["value"], est[n]["std"])[0] if n in est else "–" for n in names])
-    tables, figures = _calibration_records(db, run_id)
+    tables, figures = _calibration_records(db, run_id, members)
     return {"text": "Sensor errors and winds estimated per block by output error on the kinematic equations "
                     "(flight-path reconstruction); estimates ± Cramér–Rao standard errors (colored-residual corrected).",
             "tables": [{"title": "Calibration per block", "columns": ["block", "converged", *names], "rows": rows},
                        *tables], "figures": figures}
 
 
-def _calibration_records(db: Any, run_id: str) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+def _calibration_records(db: Any, run_id: str, members: set[str] | None = None
+                         ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """The calibration records the run stored (``db.calibrations``): per block a table of every
     sensor parameter estimated (value ± σ, its unit), and one compact figure of the blocks'
     sensor estimates ± 2σ, a panel per sensor parameter (the initial states are counted, not
@@ -207,6 +244,8 @@ def _calibration_records(db: Any, run_id: str) -> tuple[list[dict[str, Any]], li
     for rec in reversed(db.calibrations(run_id=run_id)):  # oldest first: the blocks in the order fitted
         block = str(rec.block if rec.block is not None else rec.maneuver_id)
         pay = rec.payload
+        if members is not None and not members & {*(pay.get("maneuvers") or []), rec.maneuver_id}:
+            continue
         rows, n_ic = [], 0
         for n, p in (pay.get("parameters") or {}).items():
             if n.split("[", 1)[0] in IC_PARAMETERS:
@@ -485,11 +524,28 @@ def _flown_range(db: Any, ids: Sequence[str], cache: dict[str, tuple[float, floa
 
 
 def _derivatives(db: Any, fits: Sequence[_Fit], baseline: Any, metas: Mapping[str, Mapping[str, Any]],
-                 models: dict[str, Any]) -> tuple[dict[str, Any], list[_Change]]:
-    from ..report.derivatives import FitCovariance, derivative, derivative_std, estimated_variables, label, nominal_state
+                 models: dict[str, Any], all_fits: Sequence[_Fit] | None = None,
+                 corrections: Sequence[_Correction] = ()) -> tuple[dict[str, Any], list[_Change]]:
+    """The derivative figures of *fits*, and the changes to the baseline; the covariances of
+    *all_fits* (default *fits*) enter the σ (a group's increment fit with its base fit's).  Where
+    *corrections* (output error) act on a derivative at a Mach of the figure, the corrected
+    model's derivative is drawn beside the equation-error one, with its σ band where the
+    corrections have a σ (:func:`aerofit.report.derivatives.corrected_covariances`)."""
+    from ..report.derivatives import (
+        FitCovariance,
+        corrected_covariances,
+        corrected_model,
+        derivative,
+        derivative_of,
+        derivative_std_of,
+        design_derivative,
+        estimated_variables,
+        label,
+        nominal_state,
+    )
     from ..report.figures import derivatives_vs_alpha, to_svg
 
-    covs = {(f.group, f.coefficient): FitCovariance.from_result(f.result) for f in fits}
+    covs = {(f.group, f.coefficient): FitCovariance.from_result(f.result) for f in (all_fits or fits)}
     figs, changes, skipped = [], [], []
     alpha_cache: dict[str, tuple[float, float, float]] = {}
     for fit in fits:
@@ -521,19 +577,35 @@ def _derivatives(db: Any, fits: Sequence[_Fit], baseline: Any, metas: Mapping[st
         grid = np.linspace(lo - np.deg2rad(1.0), hi + np.deg2rad(1.0), 41)
         with_base = (baseline is not None and c in baseline.coefficients
                      and (baseline.force_axes, baseline.moment_axes) == (model.force_axes, model.moment_axes))
+        corrected: dict[float, tuple[Any, list[Any], list[_Correction]]] = {}
+        for m in machs:
+            here = _corrections_at(corrections, model, c, m, config)
+            if here:
+                corrected[m] = (corrected_model(model, {k.parameter: k.increment for k in here}),
+                                corrected_covariances(cov_list, {k.parameter: k.std for k in here}), here)
         panels = []
+        oe_drawn: dict[float, list[str]] = {}
         for v in variables:
             curves: list[dict[str, Any]] = []
             for m in machs:
                 st = nominal_state(grid, m, meta)
-                curves.append({"mach": m, "value": derivative(model, c, v, st, meta),
-                               "std": derivative_std(model, c, v, st, meta, cov_list),
-                               "baseline": derivative(baseline, c, v, st, meta) if with_base else None})
-                at = nominal_state(np.array([mean]), m, meta)
+                dX, names = design_derivative(model, c, v, st, meta)  # one for the value, its σ and OE's
+                value = derivative_of(model, c, dX, names)
+                oe = None
+                if m in corrected:
+                    cm, ccov, _ = corrected[m]
+                    ov = derivative_of(cm, c, dX, names)
+                    if not np.allclose(ov, value, rtol=0, atol=1e-12 * max(1.0, float(np.max(np.abs(value))))):
+                        oe = {"value": ov, "std": derivative_std_of(dX, names, ccov)}
+                        oe_drawn.setdefault(m, []).append(label(c, v))
+                curves.append({"mach": m, "value": value, "std": derivative_std_of(dX, names, cov_list),
+                               "baseline": derivative(baseline, c, v, st, meta) if with_base else None, "oe": oe})
                 if with_base:
+                    at = nominal_state(np.array([mean]), m, meta)
+                    dXa, na = design_derivative(model, c, v, at, meta)
                     changes.append(_Change(c, v, g, config, m, mean * DEG, float(derivative(baseline, c, v, at, meta)[0]),
-                                           float(derivative(model, c, v, at, meta)[0]),
-                                           float(derivative_std(model, c, v, at, meta, cov_list)[0])))
+                                           float(derivative_of(model, c, dXa, na)[0]),
+                                           float(derivative_std_of(dXa, na, cov_list)[0])))
             if all(np.allclose(cv["value"], 0) and (cv["baseline"] is None or np.allclose(cv["baseline"], 0))
                    for cv in curves):
                 continue  # e.g. the slope of a term even in its variable, at zero
@@ -543,45 +615,95 @@ def _derivatives(db: Any, fits: Sequence[_Fit], baseline: Any, metas: Mapping[st
         figs.append({"title": f"{c}, {config} ({g})",
                      "svg": to_svg(derivatives_vs_alpha(panels, f"{c} — {config} ({g})"), f"{c} derivatives on {g}"),
                      "caption": f"Mach {', '.join(f'{m:.2f}' for m in machs)}"
-                                + ("" if with_base else "; no baseline curve: the baseline model uses other axes")})
+                                + ("" if with_base else "; no baseline curve: the baseline model uses other axes")
+                                + _oe_caption(oe_drawn, corrected)})
     text = ("Each estimated derivative ∂C/∂x of the equation-error model against angle of attack over the range "
             "flown (±1°), at each Mach of the group, per rad or per unit of the nondimensional rate; at the nominal "
             "state (the other inputs zero, the configuration's flap and gear).  Bands ±2σ from the fits' covariance "
             "(scaled to σ total where the calibration was propagated; a configuration's increment fit and the base "
-            "fit taken as independent); dashed: the baseline model (paper Fig. 2).")
+            "fit taken as independent); dashed: the baseline model (paper Fig. 2).  Dash-dot, where output error corrected "
+            "the model at that Mach: the corrected model's derivative, its band (hatched) ±2σ with the correction's σ "
+            "(σ total where propagated) in place of the corrected parameters' equation-error σ.")
     if skipped:
         text += (" Not drawn (no stored model of the fit, no covariance, no Mach number or no angle of attack): "
                  + ", ".join(skipped) + ".")
     return ({"text": text, "flow": figs} if figs or skipped else {}), changes
 
 
-def _apply_oe(changes: list[_Change], sources: Sequence[_OESource], db: Any, models: dict[str, Any],
-              metas: Mapping[str, Mapping[str, Any]], ee_model: Any) -> None:
-    """Where output error corrected a derivative at a Mach point (a term linear in one variable),
-    the change reads the corrected value with the correction's σ (σ total where propagated)."""
+@dataclass(frozen=True)
+class _Correction:
+    """An output-error correction of one parameter at one Mach point of a stored Mach average."""
+
+    parameter: str
+    mach: float
+    configurations: frozenset[str]  # of the maneuvers averaged at the point
+    increment: float
+    std: float  # σ total where propagated, else σ (NaN: none)
+    source: str  # the source's label
+
+
+def _oe_corrections(sources: Sequence[_OESource], metas: Mapping[str, Mapping[str, Any]]) -> list[_Correction]:
+    """The finite corrections of the sources' Mach averages; of several sources' for one parameter,
+    Mach point and set of configurations, the newest (*sources* come oldest first)."""
+    out: dict[tuple[str, float, frozenset[str]], _Correction] = {}
     for src in sources:
         avg = src.mach_average or {}
-        oe_model = _run_model(db, src.run_id, models)
+        mach = avg.get("mach") or []
+        mans = avg.get("maneuvers") or []
         for n, p in avg.get("parameters", {}).items():
-            term = None
-            for mod in (ee_model, oe_model):
-                if mod is not None and n in {t.name for t in mod.terms}:
-                    term = mod.term(n)
-                    break
-            if term is None:
-                continue
-            for i, m in enumerate(avg.get("mach", [])):
+            tots = p.get("std_total") or [None] * len(mach)
+            for i, m in enumerate(mach):
                 inc = p["increment"][i]
-                tot = (p.get("std_total") or [None] * len(avg["mach"]))[i]
-                std = tot if _finite(tot) else p["std"][i]
-                mans = avg.get("maneuvers") or []
-                configs = {str(metas[x].get("configuration")) for x in (mans[i] if i < len(mans) else []) if x in metas}
-                for ch in changes:
-                    if (ch.coefficient == term.coefficient and ch.variable == term.regressor.strip()
-                            and abs(ch.mach - m) < 0.015 and ch.configuration in configs and _finite(inc)):
-                        ch.value += inc
-                        ch.std = float(std) if _finite(std) else math.nan
-                        ch.source = "OE"
+                if not (_finite(inc) and _finite(m)):
+                    continue
+                std = tots[i] if _finite(tots[i]) else p["std"][i]
+                configs = frozenset(str(metas[x].get("configuration")) for x in (mans[i] if i < len(mans) else [])
+                                    if x in metas)
+                out[(n, round(float(m), 2), configs)] = _Correction(n, float(m), configs, float(inc),
+                                                                    float(std) if _finite(std) else math.nan,
+                                                                    src.label)
+    return list(out.values())
+
+
+def _corrections_at(corrections: Sequence[_Correction], model: Any, coefficient: str, mach: float,
+                    configuration: str) -> list[_Correction]:
+    """The corrections of *model*'s parameters of *coefficient* at *mach* (to 0.015) that were
+    estimated on maneuvers of *configuration*."""
+    names = set(model.parameters_of(coefficient))
+    return [k for k in corrections if k.parameter in names and abs(k.mach - mach) < 0.015
+            and configuration in k.configurations]
+
+
+def _oe_caption(drawn: Mapping[float, list[str]], corrected: Mapping[float, tuple[Any, Any, list[_Correction]]]
+                ) -> str:
+    """"; dash-dot: ... corrected by output error at M ... (source)", the Mach points of one list
+    of derivatives and sources together."""
+    by: dict[tuple[tuple[str, ...], tuple[str, ...]], list[float]] = {}
+    for m in sorted(drawn):
+        by.setdefault((tuple(drawn[m]), tuple(sorted({k.source for k in corrected[m][2]}))), []).append(m)
+    return "".join(f"; dash-dot: {', '.join(d)} corrected by output error at M {', '.join(f'{m:.2f}' for m in ms)} "
+                   f"({'; '.join(src)})" for (d, src), ms in by.items())
+
+
+def _apply_oe(changes: list[_Change], sources: Sequence[_OESource], db: Any, models: dict[str, Any],
+              corrections: Sequence[_Correction], ee_model: Any) -> None:
+    """Where output error corrected a derivative at a Mach point (a term linear in one variable),
+    the change reads the corrected value with the correction's σ (σ total where propagated)."""
+    oe_models = [_run_model(db, src.run_id, models) for src in sources]
+    for k in corrections:
+        term = None
+        for mod in (ee_model, *oe_models):
+            if mod is not None and k.parameter in {t.name for t in mod.terms}:
+                term = mod.term(k.parameter)
+                break
+        if term is None:
+            continue
+        for ch in changes:
+            if (ch.coefficient == term.coefficient and ch.variable == term.regressor.strip()
+                    and abs(ch.mach - k.mach) < 0.015 and ch.configuration in k.configurations):
+                ch.value += k.increment
+                ch.std = k.std
+                ch.source = "OE"
 
 
 def _largest_changes(changes: Sequence[_Change]) -> list[list[Any]]:
@@ -625,9 +747,36 @@ def _tolerance_bands(v: Mapping[str, Any], meta: Mapping[str, Any], m: Any, chan
     return bands, tests
 
 
+def _validation_summary(results: Sequence[Mapping[str, Any]], holdout_only: bool = False
+                        ) -> dict[str, dict[str, dict[str, float]]]:
+    """axis → model → {F, checks_passed, checks_total, n, failed} of the stored per-maneuver
+    validation *results*, as :meth:`aerofit.validate.compare.ValidationResult.summary` makes it
+    for the maneuvers it flew: the scores of a group's maneuvers alone."""
+    from ..validate.compare import AXES
+
+    models = list(dict.fromkeys(m for v in results for m in v.get("models", {})))
+    out: dict[str, dict[str, dict[str, float]]] = {}
+    for axis in AXES:
+        items = [v for v in results if v.get("axis") == axis and (v.get("holdout") or not holdout_only)]
+        out[axis] = {}
+        for m in models:
+            Fs = [(v["models"].get(m) or {}).get("axis_F") for v in items]
+            good = [float(f) for f in Fs if f is not None and _finite(f)]
+            checks = [c for v in items for c in (v["models"].get(m) or {}).get("checks", [])]
+            out[axis][m] = {"F": float(np.mean(good)) if good else math.nan,
+                            "checks_passed": float(sum(bool(c.get("passed")) for c in checks)),
+                            "checks_total": float(len(checks)), "n": float(len(items)),
+                            "failed": float(len(Fs) - len(good))}
+    return out
+
+
 def _validation_sections(db: Any, summary: Mapping[str, Any], models: Mapping[str, Any], aircraft: Any,
-                         results: Sequence[Mapping[str, Any]], n_plots: int | None, warnings: list[str]
+                         results: Sequence[Mapping[str, Any]], n_plots: int | None, warnings: list[str],
+                         flights: Mapping[str, Mapping[str, Any]] | None = None
                          ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The validation and qualification sections; each drawn maneuver flown with *models*,
+    unless *flights* (maneuver id → model label → :class:`~aerofit.validate.compare.FlownManeuver`,
+    the flights the validation run itself made) holds it on the maneuver's samples."""
     from ..report.figures import to_svg, validation_small
     from ..sim import SimModel
     from ..validate.compare import AXES, fly_maneuver
@@ -654,18 +803,27 @@ def _validation_sections(db: Any, summary: Mapping[str, Any], models: Mapping[st
     if n_plots is not None:
         picks = picks[:n_plots]
     sims: dict[str, Any] = {}
-    for lab, mod in models.items():  # compiled once per model (fly_maneuver says why one cannot be)
-        try:
-            sims[lab] = SimModel(aircraft, aero=mod)
-        except AerofitError:
-            sims[lab] = None
+
+    def fly(m: Any, meta: Mapping[str, Any]) -> dict[str, Any]:
+        given = (flights or {}).get(str(m.id)) or {}
+        n = len(np.asarray(m.data.t))
+        if all(lab in given and len(np.asarray(given[lab].t)) == n for lab in models):
+            return {lab: given[lab] for lab in models}  # what the validation flew: nothing to recompute
+        if not sims:
+            for lab, mod in models.items():  # compiled once per model (fly_maneuver says why one cannot be)
+                try:
+                    sims[lab] = SimModel(aircraft, aero=mod)
+                except AerofitError:
+                    sims[lab] = None
+        wind = calibrated_wind_histories(db, [m]).get(str(m.id), np.zeros(3))
+        return {lab: fly_maneuver(mod, aircraft, m.data, meta, label=lab, wind_ned=wind, sim_model=sims[lab])
+                for lab, mod in models.items()}
+
     for v in picks:
         m = db.maneuver(v["maneuver"])
         meta = m.meta.to_dict()
         chans = [c for c in AXES[v["axis"]][:4] if c in m.data]
-        wind = calibrated_wind_histories(db, [m]).get(v["maneuver"], np.zeros(3))
-        flown = {lab: fly_maneuver(mod, aircraft, m.data, meta, label=lab, wind_ned=wind, sim_model=sims[lab])
-                 for lab, mod in models.items()}
+        flown = fly(m, meta)
         if not chans or not all(f.outputs for f in flown.values()):
             continue
         flight = {c: np.asarray(m.data[c], float) for c in chans}
@@ -682,7 +840,7 @@ def _validation_sections(db: Any, summary: Mapping[str, Any], models: Mapping[st
             caption.append("shaded: Part 60 " + ", ".join(
                 f"{tests[ch]} {ch} ±{bands[ch]:.3g} {_SCALES[ch][1]}" for ch in bands))
         multiples.append({"title": f"{v['maneuver']}{held}", "svg": to_svg(fig, f"{v['maneuver']} validation", tight=False),
-                          "caption": "; ".join(caption)})
+                          "caption": "; ".join(caption), "id": "validation-" + re.sub(r"[^\w.-]", "-", v["maneuver"])})
     validation = {"text": "Every PID maneuver flown with the original (baseline) and the updated model, trimmed at "
                           "the recorded initial condition and driven by the recorded surfaces; mean Theil F [%] over "
                           "the channels of the maneuver's axis.  Below, every validated maneuver: flight (black), "
@@ -701,12 +859,16 @@ def _validation_sections(db: Any, summary: Mapping[str, Any], models: Mapping[st
 
 
 # ---- the first page --------------------------------------------------------------------------
-def _left_out(db: Any, sources: Sequence[_OESource], warnings: Sequence[str]) -> list[str]:
-    """What the stages could not do, item by item, with why; then the report's own warnings."""
+def _left_out(db: Any, sources: Sequence[_OESource], warnings: Sequence[str], group: str | None = None,
+              members: set[str] | None = None) -> list[str]:
+    """What the stages could not do, item by item, with why; then the report's own warnings.
+    With *group*: the items of other maneuvers, of calibration blocks without one of the group's
+    maneuvers (*members*) and of runs by hand on other groups are left out."""
     from .pipeline import STAGES
     from .workspace import StageRecord, failures_of
 
     items: list[str] = []
+    all_ids = set(db.ids()) if members is not None else set()
     for stage in STAGES:
         runs = db.runs(stage)
         if stage == "report" or not runs:
@@ -720,6 +882,8 @@ def _left_out(db: Any, sources: Sequence[_OESource], warnings: Sequence[str]) ->
             continue
         failed_blocks = set(ok[1].get("failed") or []) if stage == "calibrate" else set()
         for item, why in failures_of(StageRecord(stage, ok[0], False, 0.0, ok[1])).items():
+            if members is not None and not _concerns(item, stage, ok[1], members, all_ids):
+                continue
             items.append(f"{label}: {item}: {why}" + ("; its data are uncorrected" if item in failed_blocks else ""))
         if stage == "blend" and ok[1].get("unsupported_terms"):
             u = list(ok[1]["unsupported_terms"])
@@ -729,6 +893,8 @@ def _left_out(db: Any, sources: Sequence[_OESource], warnings: Sequence[str]) ->
         for run in db.runs(stage):
             if run.status not in ("ok", "partial"):
                 target = (run.inputs or {}).get("group") if isinstance(run.inputs, Mapping) else None
+                if group is not None and target not in (None, group):
+                    continue
                 items.append(f"{stage} run {run.id}{f' on {target}' if target else ''} is {run.status}: "
                              "nothing of it is shown")
     for src in sources:
@@ -738,6 +904,17 @@ def _left_out(db: Any, sources: Sequence[_OESource], warnings: Sequence[str]) ->
             items += [f"output error ({src.label}): {k} did not converge: {r.get('message', '')}"
                       for k, r in src.fits.items() if not r.get("converged", r.get("success"))]
     return list(dict.fromkeys([*items, *warnings]))
+
+
+def _concerns(item: str, stage: str, summary: Mapping[str, Any], members: set[str], all_ids: set[str]) -> bool:
+    """Whether a stage's failure *item* (a maneuver, a calibration block, or another thing) concerns
+    a group of maneuvers *members*: a maneuver of it, a block holding one of them, or anything else."""
+    if item in all_ids:
+        return item in members
+    block = (summary.get("blocks") or {}).get(item) if stage == "calibrate" else None
+    if isinstance(block, Mapping):
+        return bool(members & set(block.get("maneuvers") or []))
+    return True
 
 
 def _overview(val: tuple[str, dict[str, Any]] | None, changes: Sequence[_Change], left_out: Sequence[str],
@@ -794,12 +971,14 @@ def _overview(val: tuple[str, dict[str, Any]] | None, changes: Sequence[_Change]
                              "the value (σ total where propagated).") if change_rows else ""}
 
 
-def _provenance(db: Any) -> dict[str, Any]:
+def _provenance(db: Any, members: set[str] | None = None) -> dict[str, Any]:
     from .. import __version__
 
     runs = [[r.id, r.stage, r.status, r.started_at, r.finished_at or "", r.aerofit_version] for r in db.runs()]
     revs = []
     for r in db.list_maneuvers():
+        if members is not None and r.id not in members:
+            continue
         for rv in db.revisions(r.id):
             revs.append([r.id, rv.rev, rv.stage, rv.data_sha256[:16], rv.run_id or ""])
     models = [[n, v] for n, v in db.models().items()]
@@ -812,21 +991,37 @@ def _provenance(db: Any) -> dict[str, Any]:
 
 
 def build_report_from_db(db: Any, out: str | Path, *, campaign: str, baseline: Any, updated: Any,
-                         title: str | None = None, n_plots: int | None = None) -> Path:
+                         title: str | None = None, n_plots: int | None = None, group: str | None = None,
+                         flights: tuple[str, Mapping[str, Mapping[str, Any]]] | None = None) -> Path:
     """Write the HTML report of the stored results in *db* to *out*.
 
     *n_plots*: at most this many validation maneuvers drawn (default: every one).
+    *group*: the report of one analysis group: its maneuvers, its equation-error fits (their σ
+    still from the base fit where the group's are increments), the output-error fits of its
+    maneuvers (the stage's Mach points that hold one of them, ``fit-oe`` runs on the group), and
+    the validation of its maneuvers, scored over them alone.  An unknown group is an error
+    (:class:`~aerofit.errors.NotFoundError`, naming the groups there are).
+    *flights*: (validation run id, maneuver id → model label → FlownManeuver): the flights that
+    run made of *baseline* and *updated* (``ValidationResult.maneuvers[i].flown``, which the
+    validate stage of a pipeline leaves in memory); where the run is the newest validation, the
+    figures draw them instead of flying the maneuvers again (the same simulation: the report's
+    cost in a pipeline is then drawing alone).  Without it, every maneuver drawn is flown.
     """
     from ..report.html import render_report
 
     warnings: list[str] = []
+    members = set(db.group(group)) if group is not None else None
     metas = {r.id: r.meta.to_dict() for r in db.list_maneuvers()}
-    ctx: dict[str, Any] = {"title": title or f"aerofit report: {campaign}", "campaign": _campaign_section(db)}
+    default_title = f"aerofit report: {campaign}" + (f", group {group}" if group is not None else "")
+    ctx: dict[str, Any] = {"title": title or default_title, "campaign": _campaign_section(db, members, group)}
     cal = _latest(db, "calibrate")
     if cal:
-        ctx["calibration"] = _calibration_section(db, cal[0], cal[1])
+        ctx["calibration"] = _calibration_section(db, cal[0], cal[1], members)
     stored, stage = _ee_fits(db)
-    fits = _ordered(stored)
+    sources = _oe_sources(db, group, members)
+    corrections = _oe_corrections(sources, metas)
+    all_fits = _ordered(stored)
+    fits = [f for f in all_fits if group is None or f.group == group]
     models: dict[str, Any] = {}
     changes: list[_Change] = []
     if fits:
@@ -838,24 +1033,28 @@ def build_report_from_db(db: Any, out: str | Path, *, campaign: str, baseline: A
             warnings.append(f"equation-error time histories not drawn: {exc}")
         if aircraft is not None:
             ctx["ee_histories"] = _ee_histories(db, fits, models, aircraft)
-        ctx["derivatives"], changes = _derivatives(db, fits, baseline, metas, models)
+        ctx["derivatives"], changes = _derivatives(db, fits, baseline, metas, models, all_fits, corrections)
     if stage:
-        keep = {k for k, f in stored.items() if f.run_id == stage[0]}
+        keep = {k for k, f in stored.items() if f.run_id == stage[0] and group in (None, f.group)}
         if stage[1].get("increments") and keep:
             ctx["flap_effects"] = _flap_section(stage[1], keep)
-    sources = _oe_sources(db)
     if sources:
         ctx["output_error"] = _oe_section(sources, metas)
         ee_model = _run_model(db, stage[0], models) if stage else None
-        _apply_oe(changes, sources, db, models, metas, ee_model)
+        _apply_oe(changes, sources, db, models, corrections, ee_model)
     val = _latest(db, "validate")
     if val:
         results = [db.load_result(val[0], f"validate/{m}") for m in
-                   [k.key.split("/", 1)[1] for k in db.results(run_id=val[0]) if k.key.startswith("validate/")]]
+                   [k.key.split("/", 1)[1] for k in db.results(run_id=val[0]) if k.key.startswith("validate/")]
+                   if members is None or m in members]
+        if members is not None:  # the group's maneuvers scored alone
+            val = (val[0], {**val[1], "summary": _validation_summary(results),
+                            "summary_holdout": _validation_summary(results, holdout_only=True)})
         ctx["validation"], ctx["qualification"] = _validation_sections(
-            db, val[1], {"baseline": baseline, "updated": updated}, db.aircraft(), results, n_plots, warnings)
-    ctx["provenance"] = _provenance(db)
-    ctx["overview"] = _overview(val, changes, _left_out(db, sources, warnings), bool(fits))
+            db, val[1], {"baseline": baseline, "updated": updated}, db.aircraft(), results, n_plots, warnings,
+            flights[1] if flights is not None and flights[0] == val[0] else None)
+    ctx["provenance"] = _provenance(db, members)
+    ctx["overview"] = _overview(val, changes, _left_out(db, sources, warnings, group, members), bool(fits))
     ctx["warnings"] = []  # all of them are in the first page's list of what was left out
     return render_report(ctx, out)
 
