@@ -385,16 +385,25 @@ def _ee_histories(db: Any, fits: Sequence[_Fit], models: dict[str, Any], aircraf
         worst = [data[k] for k in order[:1]]
         for md in worst:
             X, _ = model.design_matrix(c, md.variables, md.meta)
-            yhat = X @ theta if X.shape[1] else np.zeros(X.shape[0])
             t = md.t if md.t is not None else np.arange(md.y.size, dtype=float)
-            ok = np.isfinite(md.y) & np.isfinite(yhat)
-            drawn = theil(md.y[ok], yhat[ok]).F if ok.sum() > 2 else math.nan
+            y = md.y
+            if banded:  # drawn as fitted: the coefficient and the model in the fit's band
+                from ..estimate.equation_error.regression import band_limit
+
+                band = float((fit.result.get("settings") or {})["band_hz"])
+                ok0 = np.isfinite(y) & np.all(np.isfinite(X), axis=1)
+                Xb, yb = band_limit(X[ok0], y[ok0], np.asarray(t)[ok0], band)
+                X, y, t = Xb, yb, np.asarray(t)[ok0]
+            yhat = X @ theta if X.shape[1] else np.zeros(X.shape[0])
+            ok = np.isfinite(y) & np.isfinite(yhat)
+            drawn = theil(y[ok], yhat[ok]).F if ok.sum() > 2 else math.nan
             stored_F = (by_man.get(md.maneuver_id) or {}).get("F")
-            fig = coefficient_fit_small(np.asarray(t), md.y, yhat, c, title=f"{c}: {md.maneuver_id} ({g})")
+            fig = coefficient_fit_small(np.asarray(t), y, yhat, c, title=f"{c}: {md.maneuver_id} ({g})")
             multiples.append({"title": f"{c}: {md.maneuver_id} ({g}, {fit.source})",
                               "svg": to_svg(fig, f"{c} fit {md.maneuver_id} on {g}", tight=False),
                               "caption": f"F stored {_fixed(stored_F, 2)} %, drawn {_fixed(drawn, 2)} %"
-                                         + ("; the fit was band-limited, the drawing is not" if banded else "")
+                                         + (f"; drawn in the fit's band, below {_fixed(band, 3)} Hz, as fitted"
+                                            if banded else "")
                                          + (f"; the lowest F of the fit's {len(data)} maneuvers" if len(data) > 1
                                             else "")})
     text = ("Per fit, on its worst-fitted maneuver: the flight-reconstructed coefficient (black) and the "
