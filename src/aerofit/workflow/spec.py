@@ -88,6 +88,8 @@ class CampaignSpec:
     # oe_turbulence_draws histories per maneuver); see OutputErrorStageOptions
     oe_uncertainty: tuple[str, ...] = ()
     oe_turbulence_draws: int = 16
+    # the output-error solver ("nl2sol", "gauss-newton"...); see OutputErrorStageOptions
+    oe_solver: str = "nl2sol"
     # what the equation-error standard errors also carry (std_total): "calibration" (the sensor
     # calibration's covariance); see EquationErrorStageOptions
     ee_uncertainty: tuple[str, ...] = ()
@@ -157,6 +159,7 @@ class CampaignSpec:
             oe_types=oe.maneuver_types,
             oe_uncertainty=oe.uncertainty,
             oe_turbulence_draws=oe.turbulence_draws,
+            oe_solver=oe.solver,
             ee_uncertainty=ee.uncertainty,
             ee_band_hz=ee.band_hz,
             blend_band=dict(bl.band),
@@ -185,7 +188,7 @@ class CampaignSpec:
                                **({"band_hz": self.ee_band_hz} if self.ee_band_hz is not None else {})},
             "fit-oe": lambda: {"estimate": list(self.oe_estimate), "outputs": list(self.oe_outputs),
                                "maneuver_types": list(self.oe_types), "uncertainty": list(self.oe_uncertainty),
-                               "turbulence_draws": self.oe_turbulence_draws},
+                               "turbulence_draws": self.oe_turbulence_draws, "solver": self.oe_solver},
             "blend": lambda: {"band": dict(self.blend_band)},
             "validate": lambda: {"holdout_types": list(hold), "thrust": self.thrust},
         }
@@ -198,7 +201,8 @@ class CampaignSpec:
                 "holdout_types": list(self.holdout_types),
                 "oe_estimate": list(self.oe_estimate), "oe_outputs": list(self.oe_outputs),
                 "oe_types": list(self.oe_types), "oe_uncertainty": list(self.oe_uncertainty),
-                "oe_turbulence_draws": self.oe_turbulence_draws, "ee_uncertainty": list(self.ee_uncertainty),
+                "oe_turbulence_draws": self.oe_turbulence_draws, "oe_solver": self.oe_solver,
+                "ee_uncertainty": list(self.ee_uncertainty),
                 "ee_band_hz": self.ee_band_hz,
                 "blend_band": dict(self.blend_band),
                 "thrust": self.thrust}
@@ -242,6 +246,9 @@ def demo_spec(seed: int = 0, blocks: Sequence[str] = ()) -> CampaignSpec:
                         generate_blocks=tuple(blocks), calibration=dict(DEMO_CALIBRATION),
                         # flown in light turbulence: its effect belongs in the corrections' error bars
                         oe_uncertainty=("calibration", "turbulence"), ee_uncertainty=("calibration",),
+                        # R re-estimated at every iterate: the relaxation's optimum (0.02 σ) in 4-6
+                        # iterations instead of 9-15 (benchmarks/oe_small.py)
+                        oe_solver="gauss-newton",
                         # below the smoothers' roll-off of the reconstructed coefficients (0.4-4 Hz)
                         # and above the maneuvers' content
                         ee_band_hz=1.5)
