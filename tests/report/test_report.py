@@ -63,26 +63,30 @@ def test_chromium_renders_report_with_figures(tmp_path):
 @needs_chromium
 def test_chromium_draws_every_figure_and_the_first_page_fits_one_screen(validated_report, tmp_path):
     """The report of a database (tests/report/conftest.py): every figure (inline SVG) drawn, no
-    console error, and the first page within 1400 × 900; its screenshot is kept as the test's
-    artifact (first-page-1400x900.png under the test's tmp path)."""
-    n = validated_report.read_text(encoding="utf-8").count('class="report-figure"')
-    assert n >= 6
-    flags = [*_flags(tmp_path), "--window-size=1400,900"]
-    dom = subprocess.run([CHROMIUM, *flags, "--dump-dom", validated_report.as_uri()], capture_output=True, text=True,
-                         timeout=120)
-    assert f"Figures: {n} of {n} displayed" in dom.stdout, dom.stdout[-500:]
-    console = [ln for ln in dom.stderr.splitlines() if ":CONSOLE" in ln]
-    assert not console, console
-    status = re.search(r'<span id="first-page-status"[^>]*>', dom.stdout)
-    assert status, dom.stdout[-500:]
-    bottom = int(re.search(r'data-bottom="(\d+)"', status[0])[1])
-    right = int(re.search(r'data-right="(\d+)"', status[0])[1])
-    assert 200 < bottom <= 900 and right <= 1400, status[0]
+    console error, the first page within 1400 × 900, no table cell with a zero σ; its screenshot
+    is kept as the test's artifact (first-page-1400x900.png under the test's tmp path).  The same
+    checks as ``python benchmarks/report_check.py`` runs on the demo's report."""
+    from aerofit.report.browser import check_report
+
     png = tmp_path / "first-page-1400x900.png"
-    subprocess.run([CHROMIUM, *flags, f"--screenshot={png}", validated_report.as_uri()], capture_output=True,
-                   timeout=120)
+    res = check_report(validated_report, png, window=(1400, 900), executable=CHROMIUM)
+    assert res.figures >= 6 and res.displayed == res.figures, res.lines()
+    assert not res.console_errors and not res.zero_sigma_cells, res.lines()
+    right, bottom = res.first_page
+    assert 200 < bottom <= 900 and right <= 1400, res.lines()
+    assert res.ok
     data = png.read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20000  # a real, non-blank page
+
+
+def test_a_cell_with_a_zero_sigma_is_found():
+    # Constructed cells: an unestimated value prints with σ exactly 0; estimated ones do not.
+    from aerofit.report.browser import _ZERO_SIGMA
+
+    bad = ["<td>0.031 ± 0</td>", "<td>-1.2 ± 0.0 ×10⁻³</td>", "<td>+2.0 ± 0 %</td>"]
+    good = ["<td>0.0 ± 1.2 ×10⁻³</td>", "<td>0.031 ± 0.002</td>", "<td>5.0 ± 0.05</td>"]
+    assert all(_ZERO_SIGMA.search(c) for c in bad)
+    assert not any(_ZERO_SIGMA.search(c) for c in good)
 
 
 @needs_chromium
