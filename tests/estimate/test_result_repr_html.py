@@ -87,3 +87,32 @@ def test_output_error_result_html_lists_each_estimate_and_the_fit(oe_result):
         assert "±" in cells[i + 1] and "±" in cells[i + 2]  # value and increment, each ± σ
     assert any(c.startswith("F ") for c in cells) and "lat" in cells
     assert np.isfinite(oe_result.std_colored).all()
+
+
+def test_calibration_and_validation_results_render_their_numbers():
+    # Constructed records with known numbers: the calibration's estimates to their σ's digits with
+    # their units, the undetermined parameter named; the validation's mean F and checks per axis
+    # and set (mean of 90 and 94 = 92.0 %).
+    from types import SimpleNamespace
+
+    from aerofit.preprocess.compatibility import Calibration
+    from aerofit.validate.compare import ManeuverValidation, ValidationResult
+
+    cal = Calibration(success=True, message="converged", maneuvers=("m1", "m2"), block="B1",
+                      names=("b_ax", "k_alpha"), values=np.array([0.0123, 0.041]), std=np.array([0.0011, 0.0032]),
+                      std_white=np.array([0.001, 0.003]), correlation=np.eye(2), held={"b_V": 0.0},
+                      noise_std={}, fit={}, nfev=7, cost=1.0,
+                      undetermined={"b_V": {"reason": "σ above the threshold", "std": 2.0}})
+    cells = _cells(cal._repr_html_())
+    assert cells[3:9] == ["b_ax", "12.3 ± 1.1 ×10⁻³", "m/s**2", "k_alpha", "41.0 ± 3.2 ×10⁻³", "1"]
+    assert cells[cells.index("held as not determined") + 1] == "b_V"
+    score = lambda F: [SimpleNamespace(F=F)]  # noqa: E731
+    check = lambda ok: [SimpleNamespace(passed=ok)]  # noqa: E731
+    mans = [ManeuverValidation(f"m{i}", "elevator_doublet", "longitudinal", 0.4, "cruise", i == 1, np.zeros(2), {}, {},
+                               {}, {"orig": score(F0), "new": score(F1)}, {"orig": check(False), "new": check(True)})
+            for i, (F0, F1) in enumerate(((85.0, 90.0), (87.0, 94.0)))]
+    cells = _cells(ValidationResult(("orig", "new"), mans)._repr_html_())
+    row = cells.index("all: longitudinal")
+    assert cells[row + 1:row + 3] == ["86.0 % (0/2)", "92.0 % (2/2)"]
+    row = cells.index("held out: longitudinal")
+    assert cells[row + 1:row + 3] == ["87.0 % (0/1)", "94.0 % (1/1)"]

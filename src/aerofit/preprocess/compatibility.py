@@ -522,6 +522,27 @@ class Calibration:
                     W[:, i] += BSpline(knots, np.asarray(comp["coefficients"], dtype=float), k)(tc)
         return W
 
+    def _repr_html_(self) -> str:
+        """Jupyter: the estimated sensor parameters ± σ (each to the second significant digit of
+        its σ, with its unit), the held and undetermined ones counted and named, the fit."""
+        from ..htmlrepr import result_html
+        from ..numformat import estimate
+
+        def unit(n: str) -> str:
+            try:
+                return parameter_info(n).unit
+            except SchemaError:
+                return ""
+
+        rows = [[n, *estimate(float(self.values[i]), float(self.std[i])), unit(n)] for i, n in enumerate(self.names)]
+        stats: list[tuple[str, Any]] = [("block", self.block or "-"), ("maneuvers", len(self.maneuvers)),
+                                        ("status", self.status), ("message", self.message)]
+        if self.undetermined:
+            stats.append(("held as not determined", ", ".join(sorted(self.undetermined))))
+        if self.held:
+            stats.append(("held (not estimated)", len(self.held)))
+        return result_html(f"calibration of block {self.block or '-'}", ["parameter", "value ± σ", "unit"], rows, stats)
+
     def summary(self) -> str:
         head = f"calibration of block {self.block or '-'} ({len(self.maneuvers)} maneuvers): "
         head += "converged" if self.success else f"FAILED: {self.message}"

@@ -193,6 +193,20 @@ class ValidationResult:
                                 "failed": float(len(Fs) - len(good))}
         return out
 
+    def _repr_html_(self) -> str:
+        """Jupyter: per axis, all maneuvers and those held out, each model's mean Theil F and the
+        qualification checks passed."""
+        from ..htmlrepr import result_html
+
+        rows = []
+        for label, only in (("all", False), ("held out", True)):
+            for axis, by_model in self.summary(only).items():
+                rows.append([f"{label}: {axis}", *(f"{s['F']:.1f} % ({int(s['checks_passed'])}/{int(s['checks_total'])})"
+                                                   if s["n"] else "-" for s in by_model.values())])
+        stats: list[tuple[str, Any]] = [("maneuvers", len(self.maneuvers)),
+                                        ("held out", sum(bool(v.holdout) for v in self.maneuvers))]
+        return result_html("validation: mean Theil F (checks passed)", ["set: axis", *self.models], rows, stats)
+
     def to_dict(self) -> dict[str, Any]:
         return {"models": list(self.models), "summary": self.summary(), "summary_holdout": self.summary(True),
                 "maneuvers": [v.to_dict() for v in self.maneuvers]}

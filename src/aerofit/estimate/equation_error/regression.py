@@ -508,8 +508,8 @@ class EquationErrorResult:
         """Jupyter: the estimated parameters (value ± σ, σ total where the calibration was
         propagated), each to the second significant digit of its σ, and the fit statistics;
         held parameters and those without data are counted, not listed."""
+        from ...htmlrepr import fit_statistics, result_html
         from ...numformat import estimate
-        from .._repr import fit_statistics, result_html
 
         total = bool(self.calibration)
         tot = self.std_total

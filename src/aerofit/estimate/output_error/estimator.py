@@ -628,8 +628,8 @@ class OutputErrorResult:
         """Jupyter: the estimated parameters (corrected value ± σ colored-residual corrected, the
         increment, σ total where calibration or turbulence were propagated), each to the second
         significant digit of its σ, and the fit statistics per output."""
+        from ...htmlrepr import fit_statistics, result_html
         from ...numformat import estimate
-        from .._repr import fit_statistics, result_html
 
         total = bool(self.calibration or self.turbulence)
         tot = self.std_total

@@ -1,4 +1,4 @@
-"""HTML of a fit result for Jupyter (``_repr_html_``): its estimated parameters and fit statistics."""
+"""HTML of a result for Jupyter (``_repr_html_``): a table of its estimates or scores and its statistics."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import html
 from collections.abc import Sequence
 from typing import Any
 
-from ..numformat import eng
+from .numformat import eng
 
 _STYLE = ("border-collapse:collapse;font-size:0.9em;margin:0.3em 0", "border:1px solid #ccd;padding:2px 8px;"
           "text-align:right", "border:1px solid #ccd;padding:2px 8px;text-align:left;background:#eef1f6")
