@@ -116,6 +116,11 @@ class MassProperties:
     Ixz: np.ndarray | float
 
 
+#: Fuel readings up to this fraction above the tanks' capacity are taken as full tanks (a gauge's
+#: noise on full tanks); more is an error.
+FUEL_GAUGE_TOLERANCE = 0.02
+
+
 @dataclass(frozen=True)
 class MassModel:
     """Empty aircraft plus fuel tanks (point masses), fuel distributed in tank order by share.
@@ -137,11 +142,18 @@ class MassModel:
         return float(sum(t.capacity for t in self.tanks))
 
     def properties(self, fuel_mass: np.ndarray | float) -> MassProperties:
-        """Mass properties for *fuel_mass* [kg] on board (vectorized)."""
+        """Mass properties for *fuel_mass* [kg] on board (vectorized).
+
+        A reading up to :data:`FUEL_GAUGE_TOLERANCE` above the tanks' capacity is a gauge's noise
+        on full tanks and is taken as full; more is an error naming both.
+        """
         fuel = np.asarray(fuel_mass, dtype=float)
         cap = self.fuel_capacity
-        if self.tanks and np.any(fuel > cap * (1 + 1e-9)):
-            raise SchemaError(f"fuel mass {float(np.max(fuel)):.1f} kg exceeds tank capacity {cap:.1f} kg")
+        if self.tanks and np.any(fuel > cap * (1 + FUEL_GAUGE_TOLERANCE)):
+            raise SchemaError(f"fuel mass {float(np.max(fuel)):.1f} kg exceeds tank capacity {cap:.1f} kg by more "
+                              f"than a gauge's error ({FUEL_GAUGE_TOLERANCE:.0%})")
+        if self.tanks:
+            fuel = np.minimum(fuel, cap)
         m = self.empty_mass + fuel
         r0 = np.asarray(self.empty_cg)
         moment = self.empty_mass * r0 + np.zeros(fuel.shape + (3,))

@@ -76,3 +76,24 @@ def test_the_command_line_refuses_the_file_with_exit_status_1(tmp_path, capsys):
     assert main(["--db", db, "-q", "db", "init"]) == 0
     assert main(["--db", db, "-q", "db", "import", str(tmp_path / "none.csv"), "--aircraft", str(path)]) == 1
     assert f"{path} [geometry] S must be a positive reference area" in capsys.readouterr().err
+
+
+def test_a_fuel_gauge_reading_a_little_over_capacity_is_full_tanks() -> None:
+    # Known answer: tanks of 1500 + 500 kg.  A reading 0.5 % over (a gauge's noise on full tanks;
+    # the JSBSim Global 5000 record read 0.3 kg over) gives exactly the full-tank properties; 5 %
+    # over is an error naming the capacity and the tolerance.
+    import numpy as np
+
+    from aerofit.aircraft import FUEL_GAUGE_TOLERANCE
+
+    ac = Aircraft.from_dict({
+        "name": "t", "geometry": {"S": 30.0, "b": 14.0, "cbar": 2.3, "ref_point": [0.0, 0.0, 0.0]},
+        "mass": {"empty_mass": 6000.0, "empty_cg": [0.0, 0.0, 0.0], "Ixx": 2.0e4, "Iyy": 4.0e4, "Izz": 5.5e4,
+                 "Ixz": 1.5e3, "tanks": [{"name": "wing", "capacity": 1500.0, "position": [0.3, 0.0, 0.2]},
+                                         {"name": "fuselage", "capacity": 500.0, "position": [-1.0, 0.0, -0.1]}]}})
+    full, near = ac.mass.properties(2000.0), ac.mass.properties(np.array([1990.0, 2010.0]))
+    assert float(near.mass[1]) == float(full.mass) and float(near.Iyy[1]) == float(full.Iyy)
+    assert float(near.mass[0]) == 7990.0
+    assert FUEL_GAUGE_TOLERANCE == 0.02
+    with pytest.raises(SchemaError, match="exceeds tank capacity 2000.0 kg by more than a gauge's error"):
+        ac.mass.properties(2100.0)

@@ -445,6 +445,12 @@ def preprocess(data: Maneuver | TimeHistory | ImportedFile, aircraft: Aircraft |
     th = th.with_channels(new)
 
     mp = weight_and_balance(th, aircraft, constants, sources)
+    if "fuel_mass" in th and aircraft.mass.tanks and any(sources.get(c) not in (CHANNEL, CONSTANT)
+                                                          for c in MASS_CHANNELS):
+        over = float(np.nanmax(th["fuel_mass"])) - aircraft.mass.fuel_capacity
+        if over > 0:
+            notes.append(f"fuel_mass reads up to {over:.3g} kg above the tanks' capacity "
+                         f"({aircraft.mass.fuel_capacity:.6g} kg): taken as full tanks there (a gauge's noise)")
     if not all(c in th for c in MASS_CHANNELS):
         th = th.with_channels(mass_channels(mp, sources=sources))
     mass_note = _mass_note(sources)
