@@ -78,7 +78,7 @@ def test_spec_from_toml_resolves_paths_and_defaults(tmp_path: Path) -> None:
     (GOOD.replace('holdout_types = ["elevator_doublet"]', 'holdout_types = ["elevator_doublet"]\nuncertainty = ["turbulence"]'),
      "[estimation] uncertainty must be a list of sources from ['calibration']"),
     (GOOD.replace('holdout_types = ["elevator_doublet"]', 'holdout_types = ["elevator_doublet"]\nband_hz = 0'),
-     "[estimation] band_hz must be a positive frequency in Hz, got 0"),
+     '[estimation] band_hz must be a positive frequency in Hz, "auto" or "none", got 0'),
 ])
 def test_bad_campaign_files_name_the_problem(tmp_path: Path, bad: str, needle: str) -> None:
     with pytest.raises(SchemaError) as exc:
