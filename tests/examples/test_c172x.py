@@ -59,6 +59,12 @@ def test_primary_derivatives_against_jsbsim(results: dict, method: str) -> None:
     check(scores(results, method, TRUTH["derivatives"]), SHORTFALL[method])
 
 
+def test_the_frozen_base_is_not_refitted(results: dict) -> None:
+    # fit-ee --freeze c172x-lon on the lateral model: the lateral coefficients are fitted, the
+    # frozen longitudinal base's coefficients (every term fixed) are not reported as fits
+    assert sorted(r["coefficient"] for r in results["ee-lat"]["results"]) == ["CY", "Cl", "Cn"]
+
+
 def test_calibration_finds_the_sensor_errors(results: dict) -> None:
     (block,) = results["calibrate"]["blocks"]
     assert block["success"] is True

@@ -134,9 +134,14 @@ def cmd_fit_ee(args: argparse.Namespace) -> int:
                 raise ModelSpecError(f"base model {base_spec!r} uses axes {base.force_axes}/{base.moment_axes}, "
                                      f"{args.model} uses {model.force_axes}/{model.moment_axes}")
             model = model.with_terms(base.frozen().terms)
+        coefficients = args.coefficient
+        if base_spec and not coefficients:
+            # only the coefficients with something left to estimate: the frozen base's own have
+            # every term fixed (a "fit" of rank 0 of 0)
+            coefficients = [c for c in model.coefficients if any(not t.fixed for t in model.terms_of(c))] or None
         ids = db.group(args.group)
         maneuvers = [db.maneuver(i, args.revision) for i in progress(ids, f"loading {args.group}", quiet=args.quiet)]
-        data = group_data(db, model, args.group, args.coefficient, aircraft=args.aircraft, maneuvers=maneuvers)
+        data = group_data(db, model, args.group, coefficients, aircraft=args.aircraft, maneuvers=maneuvers)
         engine = Engine(scheduler=args.scheduler, workers=args.workers) if distributed else None
         est = EquationError(svd_rtol=args.svd_rtol, solver=solver, colored_residuals=not args.no_colored,
                             engine=engine, drop_nonfinite=args.drop_nonfinite, band_hz=band)
