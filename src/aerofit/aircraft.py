@@ -105,6 +105,32 @@ class Tank:
 
 
 @dataclass(frozen=True)
+class PointMass:
+    """A payload item (crew, passengers, ballast, instrumentation) as a point mass."""
+
+    name: str
+    mass: float  # [kg]
+    position: Vec3  # [m]
+
+
+def with_point_masses(empty_mass: float, empty_cg: Vec3, inertia: tuple[float, float, float, float],
+                      items: tuple[PointMass, ...]) -> tuple[float, Vec3, tuple[float, float, float, float]]:
+    """(mass, CG, (Ixx, Iyy, Izz, Ixz)) of the empty aircraft plus point masses, about the new CG
+    (parallel-axis theorem; Ixz = ∫ x z dm as everywhere in aerofit)."""
+    m = empty_mass + sum(p.mass for p in items)
+    r0 = np.asarray(empty_cg, float)
+    cg = (empty_mass * r0 + sum((p.mass * np.asarray(p.position, float) for p in items), np.zeros(3))) / m
+    Ixx, Iyy, Izz, Ixz = inertia
+    for mass, r in [(empty_mass, r0), *[(p.mass, np.asarray(p.position, float)) for p in items]]:
+        d = r - cg
+        Ixx += mass * (d[1] ** 2 + d[2] ** 2)
+        Iyy += mass * (d[0] ** 2 + d[2] ** 2)
+        Izz += mass * (d[0] ** 2 + d[1] ** 2)
+        Ixz += mass * d[0] * d[2]
+    return float(m), (float(cg[0]), float(cg[1]), float(cg[2])), (float(Ixx), float(Iyy), float(Izz), float(Ixz))
+
+
+@dataclass(frozen=True)
 class MassProperties:
     """Mass [kg], CG [m] and inertia tensor components [kg m²] (body axes about the CG)."""
 
@@ -126,7 +152,9 @@ class MassModel:
     """Empty aircraft plus fuel tanks (point masses), fuel distributed in tank order by share.
 
     Fuel is split across tanks in proportion to capacity (a simple, documented schedule);
-    tank fuel is a point mass at the tank position, added by the parallel-axis theorem.
+    tank fuel is a point mass at the tank position, added by the parallel-axis theorem.  From an
+    aircraft file with ``payload`` items, ``empty_mass``, ``empty_cg`` and the inertias are the
+    zero-fuel aircraft's: the empty one plus those point masses (:func:`with_point_masses`).
     """
 
     empty_mass: float
@@ -136,6 +164,8 @@ class MassModel:
     Izz: float
     Ixz: float
     tanks: tuple[Tank, ...] = ()
+    # the payload items already in empty_mass/empty_cg/inertia (the zero-fuel aircraft), kept to say so
+    payload: tuple[PointMass, ...] = ()
 
     @property
     def fuel_capacity(self) -> float:
@@ -299,7 +329,7 @@ class Aircraft:
         )
         m = _require(doc, "mass", where)
         mw = f"{where} [mass]"
-        _check_keys(m, {"empty_mass", "empty_cg", "Ixx", "Iyy", "Izz", "Ixz", "tanks"}, mw)
+        _check_keys(m, {"empty_mass", "empty_cg", "Ixx", "Iyy", "Izz", "Ixz", "tanks", "payload"}, mw)
         tanks = []
         for i, t in enumerate(m.get("tanks", [])):
             tw = f"{mw} tanks[{i}]"
@@ -308,17 +338,27 @@ class Aircraft:
             if not (np.isfinite(cap) and cap >= 0.0):
                 raise SchemaError(f"{tw} capacity must be a mass >= 0 [kg], got {cap!r}")
             tanks.append(Tank(str(t.get("name", f"tank{i}")), cap, _vec3(_require(t, "position", tw), f"{tw} position")))
-        mass = MassModel(
-            empty_mass=_positive(_quantity(_require(m, "empty_mass", mw), "kg", f"{mw} empty_mass"),
-                                 f"{mw} empty_mass", "mass [kg]"),
-            empty_cg=_vec3(_require(m, "empty_cg", mw), f"{mw} empty_cg"),
-            Ixx=_quantity(_require(m, "Ixx", mw), "kg*m**2", f"{mw} Ixx"),
-            Iyy=_quantity(_require(m, "Iyy", mw), "kg*m**2", f"{mw} Iyy"),
-            Izz=_quantity(_require(m, "Izz", mw), "kg*m**2", f"{mw} Izz"),
-            Ixz=_quantity(m.get("Ixz", 0.0), "kg*m**2", f"{mw} Ixz"),
-            tanks=tuple(tanks),
-        )
-        _check_inertia(mass.Ixx, mass.Iyy, mass.Izz, mass.Ixz, mw)
+        payload = []
+        for i, pm in enumerate(m.get("payload", [])):
+            pw = f"{mw} payload[{i}]"
+            _check_keys(pm, {"name", "mass", "position"}, pw)
+            pmass = _quantity(_require(pm, "mass", pw), "kg", f"{pw} mass")
+            if not (np.isfinite(pmass) and pmass >= 0.0):
+                raise SchemaError(f"{pw} mass must be a mass >= 0 [kg], got {pmass!r}")
+            payload.append(PointMass(str(pm.get("name", f"item{i}")), pmass, _vec3(_require(pm, "position", pw),
+                                                                                 f"{pw} position")))
+        empty = _positive(_quantity(_require(m, "empty_mass", mw), "kg", f"{mw} empty_mass"), f"{mw} empty_mass",
+                          "mass [kg]")
+        empty_cg = _vec3(_require(m, "empty_cg", mw), f"{mw} empty_cg")
+        inertia = (_quantity(_require(m, "Ixx", mw), "kg*m**2", f"{mw} Ixx"),
+                   _quantity(_require(m, "Iyy", mw), "kg*m**2", f"{mw} Iyy"),
+                   _quantity(_require(m, "Izz", mw), "kg*m**2", f"{mw} Izz"),
+                   _quantity(m.get("Ixz", 0.0), "kg*m**2", f"{mw} Ixz"))
+        _check_inertia(*inertia, mw)
+        # the payload's point masses join the empty aircraft: the mass model's zero-fuel state
+        zf_mass, zf_cg, zf_inertia = with_point_masses(empty, empty_cg, inertia, tuple(payload))
+        mass = MassModel(empty_mass=zf_mass, empty_cg=zf_cg, Ixx=zf_inertia[0], Iyy=zf_inertia[1], Izz=zf_inertia[2],
+                         Ixz=zf_inertia[3], tanks=tuple(tanks), payload=tuple(payload))
         engines = []
         for i, e in enumerate(doc.get("engines", [])):
             ew = f"{where} engines[{i}]"

@@ -97,3 +97,27 @@ def test_a_fuel_gauge_reading_a_little_over_capacity_is_full_tanks() -> None:
     assert FUEL_GAUGE_TOLERANCE == 0.02
     with pytest.raises(SchemaError, match="exceeds tank capacity 2000.0 kg by more than a gauge's error"):
         ac.mass.properties(2100.0)
+
+
+def test_payload_point_masses_join_the_empty_aircraft() -> None:
+    # Known answer by hand (parallel-axis theorem): a 1000 kg empty aircraft at the origin with
+    # Ixx = Iyy = Izz = 1000, Ixz = 0, plus a 100 kg pilot at (1, 0, 0.5) m (in pounds in the
+    # file): mass 1100 kg, CG (1/11, 0, 1/22) m; the same as the file that gives those numbers.
+    lb = 0.45359237
+    doc = {"name": "t", "geometry": {"S": 16.0, "b": 11.0, "cbar": 1.5, "ref_point": [0.0, 0.0, 0.0]},
+           "mass": {"empty_mass": 1000.0, "empty_cg": [0.0, 0.0, 0.0], "Ixx": 1000.0, "Iyy": 1000.0, "Izz": 1000.0,
+                    "Ixz": 0.0, "payload": [{"name": "pilot", "mass": {"value": 100.0 / lb, "unit": "pound"},
+                                             "position": [1.0, 0.0, 0.5]}]}}
+    mm = Aircraft.from_dict(doc).mass
+    cg = (1.0 / 11.0, 0.0, 0.5 / 11.0)
+    d_e, d_p = (0.0 - cg[0], 0.0 - cg[2]), (1.0 - cg[0], 0.5 - cg[2])  # (dx, dz) of each mass from the CG
+    assert mm.empty_mass == pytest.approx(1100.0, rel=1e-12) and mm.empty_cg == pytest.approx(cg, rel=1e-12)
+    assert mm.Ixx == pytest.approx(1000.0 + 1000.0 * d_e[1] ** 2 + 100.0 * d_p[1] ** 2, rel=1e-12)
+    assert mm.Iyy == pytest.approx(1000.0 + 1000.0 * (d_e[0] ** 2 + d_e[1] ** 2) + 100.0 * (d_p[0] ** 2 + d_p[1] ** 2),
+                                   rel=1e-12)
+    assert mm.Izz == pytest.approx(1000.0 + 1000.0 * d_e[0] ** 2 + 100.0 * d_p[0] ** 2, rel=1e-12)
+    assert mm.Ixz == pytest.approx(1000.0 * d_e[0] * d_e[1] + 100.0 * d_p[0] * d_p[1], rel=1e-12)
+    assert [p.name for p in mm.payload] == ["pilot"]
+    doc["mass"]["payload"] = [{"name": "x", "mass": -1.0, "position": [0, 0, 0]}]
+    with pytest.raises(SchemaError, match=r"payload\[0\] mass must be a mass >= 0"):
+        Aircraft.from_dict(doc)
