@@ -113,6 +113,20 @@ class PointMass:
     position: Vec3  # [m]
 
 
+def _placed_masses(m: Mapping[str, Any], key: str, amount: str, default: str, mw: str
+                   ) -> list[tuple[str, float, Vec3]]:
+    """``[mass] tanks`` / ``payload``: (name, mass [kg], position [m]) of each item, checked."""
+    out = []
+    for i, item in enumerate(m.get(key, [])):
+        w = f"{mw} {key}[{i}]"
+        _check_keys(item, {"name", amount, "position"}, w)
+        value = _quantity(_require(item, amount, w), "kg", f"{w} {amount}")
+        if not (np.isfinite(value) and value >= 0.0):
+            raise SchemaError(f"{w} {amount} must be a mass >= 0 [kg], got {value!r}")
+        out.append((str(item.get("name", f"{default}{i}")), value, _vec3(_require(item, "position", w), f"{w} position")))
+    return out
+
+
 def with_point_masses(empty_mass: float, empty_cg: Vec3, inertia: tuple[float, float, float, float],
                       items: tuple[PointMass, ...]) -> tuple[float, Vec3, tuple[float, float, float, float]]:
     """(mass, CG, (Ixx, Iyy, Izz, Ixz)) of the empty aircraft plus point masses, about the new CG
@@ -330,23 +344,8 @@ class Aircraft:
         m = _require(doc, "mass", where)
         mw = f"{where} [mass]"
         _check_keys(m, {"empty_mass", "empty_cg", "Ixx", "Iyy", "Izz", "Ixz", "tanks", "payload"}, mw)
-        tanks = []
-        for i, t in enumerate(m.get("tanks", [])):
-            tw = f"{mw} tanks[{i}]"
-            _check_keys(t, {"name", "capacity", "position"}, tw)
-            cap = _quantity(_require(t, "capacity", tw), "kg", f"{tw} capacity")
-            if not (np.isfinite(cap) and cap >= 0.0):
-                raise SchemaError(f"{tw} capacity must be a mass >= 0 [kg], got {cap!r}")
-            tanks.append(Tank(str(t.get("name", f"tank{i}")), cap, _vec3(_require(t, "position", tw), f"{tw} position")))
-        payload = []
-        for i, pm in enumerate(m.get("payload", [])):
-            pw = f"{mw} payload[{i}]"
-            _check_keys(pm, {"name", "mass", "position"}, pw)
-            pmass = _quantity(_require(pm, "mass", pw), "kg", f"{pw} mass")
-            if not (np.isfinite(pmass) and pmass >= 0.0):
-                raise SchemaError(f"{pw} mass must be a mass >= 0 [kg], got {pmass!r}")
-            payload.append(PointMass(str(pm.get("name", f"item{i}")), pmass, _vec3(_require(pm, "position", pw),
-                                                                                 f"{pw} position")))
+        tanks = [Tank(*item) for item in _placed_masses(m, "tanks", "capacity", "tank", mw)]
+        payload = [PointMass(*item) for item in _placed_masses(m, "payload", "mass", "item", mw)]
         empty = _positive(_quantity(_require(m, "empty_mass", mw), "kg", f"{mw} empty_mass"), f"{mw} empty_mass",
                           "mass [kg]")
         empty_cg = _vec3(_require(m, "empty_cg", mw), f"{mw} empty_cg")
