@@ -1,6 +1,7 @@
 """A flight-test programme flown in JSBSim, written as a flight-test centre delivers it.
 
-Shared by the JSBSim examples (``examples/c172x/generate.py``, ``examples/global5000/generate.py``):
+Shared by the JSBSim examples (``examples/c172x/generate.py``, ``examples/global5000/generate.py``,
+``examples/737/generate.py``):
 each gives a :class:`Programme` (the aircraft, the test point, the maneuvers, its sensors and
 their errors) and its truth from the aircraft's XML; this module flies the records and writes
 the provider-style CSV files and ``truth.json``.
@@ -193,6 +194,20 @@ def sensors(prog: Programme, raw: dict[str, np.ndarray], cg: np.ndarray,
 
 DIGITS = {"TIME_S": 3, "PALT_FT": 1, "FUEL_LB": 2, "TAS_KT": 2, "GPS_VN_KT": 2, "GPS_VE_KT": 2, "GPS_VD_KT": 2,
           "AX_G": 4, "AY_G": 4, "AZ_G": 4}
+
+
+# The jet examples' flight-test installation (examples/global5000, examples/737): the noise of each
+# channel and the sensor errors put in
+JET_NOISE = {  # white noise, 1 σ, in the recorded unit
+    "ALPHA_DEG": 0.05, "BETA_DEG": 0.05, "TAS_KT": 0.3, "PALT_FT": 5.0, "P_DPS": 0.05, "Q_DPS": 0.05,
+    "R_DPS": 0.05, "AX_G": 0.003, "AY_G": 0.003, "AZ_G": 0.005, "ROLL_DEG": 0.05, "PITCH_DEG": 0.05,
+    "HDG_DEG": 0.1, "GPS_VN_KT": 0.1, "GPS_VE_KT": 0.1, "GPS_VD_KT": 0.15, "ELEV_DEG": 0.03,
+    "AIL_DEG": 0.03, "RUD_DEG": 0.03, "THRUST_L_LBF": 15.0, "THRUST_R_LBF": 15.0, "FUEL_LB": 2.0,
+}
+JET_ERRORS = {  # the sensor errors the calibration is to find: (bias, scale factor − 1)
+    "ALPHA_DEG": (0.5, 0.03), "BETA_DEG": (0.3, 0.0), "TAS_KT": (2.0, 0.0), "Q_DPS": (-0.1, 0.0),
+    "R_DPS": (0.1, 0.0), "AY_G": (0.005, 0.0),
+}
 
 
 def write_csv(path: Path, cols: dict[str, np.ndarray], meta: dict[str, str], digits: dict[str, int]) -> None:

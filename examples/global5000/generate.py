@@ -53,16 +53,7 @@ MANEUVERS = [
      lambda t: 0.15 * ft.pulses(t, 1.5, [2.0, 2.0], [1, -1])),
 ]
 
-NOISE = {  # white noise, 1 σ, in the recorded unit
-    "ALPHA_DEG": 0.05, "BETA_DEG": 0.05, "TAS_KT": 0.3, "PALT_FT": 5.0, "P_DPS": 0.05, "Q_DPS": 0.05,
-    "R_DPS": 0.05, "AX_G": 0.003, "AY_G": 0.003, "AZ_G": 0.005, "ROLL_DEG": 0.05, "PITCH_DEG": 0.05,
-    "HDG_DEG": 0.1, "GPS_VN_KT": 0.1, "GPS_VE_KT": 0.1, "GPS_VD_KT": 0.15, "ELEV_DEG": 0.03,
-    "AIL_DEG": 0.03, "RUD_DEG": 0.03, "THRUST_L_LBF": 15.0, "THRUST_R_LBF": 15.0, "FUEL_LB": 2.0,
-}
-ERRORS = {  # the sensor errors the calibration is to find: (bias, scale factor − 1)
-    "ALPHA_DEG": (0.5, 0.03), "BETA_DEG": (0.3, 0.0), "TAS_KT": (2.0, 0.0), "Q_DPS": (-0.1, 0.0),
-    "R_DPS": (0.1, 0.0), "AY_G": (0.005, 0.0),
-}
+NOISE, ERRORS = ft.JET_NOISE, ft.JET_ERRORS  # white noise (1 σ) and the sensor errors the calibration is to find
 
 
 def _load(fdm) -> None:  # type: ignore[no-untyped-def]
