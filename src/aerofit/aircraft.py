@@ -130,7 +130,11 @@ def _placed_masses(m: Mapping[str, Any], key: str, amount: str, default: str, mw
 def with_point_masses(empty_mass: float, empty_cg: Vec3, inertia: tuple[float, float, float, float],
                       items: tuple[PointMass, ...]) -> tuple[float, Vec3, tuple[float, float, float, float]]:
     """(mass, CG, (Ixx, Iyy, Izz, Ixz)) of the empty aircraft plus point masses, about the new CG
-    (parallel-axis theorem; Ixz = ∫ x z dm as everywhere in aerofit)."""
+    (parallel-axis theorem; Ixz = ∫ x z dm as everywhere in aerofit).  Without items, the inputs
+    exactly (no rounding of the CG by a mass ratio)."""
+    if not items:
+        Ixx, Iyy, Izz, Ixz = (float(x) for x in inertia)
+        return float(empty_mass), (float(empty_cg[0]), float(empty_cg[1]), float(empty_cg[2])), (Ixx, Iyy, Izz, Ixz)
     m = empty_mass + sum(p.mass for p in items)
     r0 = np.asarray(empty_cg, float)
     cg = (empty_mass * r0 + sum((p.mass * np.asarray(p.position, float) for p in items), np.zeros(3))) / m
