@@ -13,39 +13,22 @@ Cramér-Rao σ of white residuals does not carry.
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pytest
+from walkthrough import ROOT
+from walkthrough import run as run_walkthrough
 
-from aerofit.cli import main
-
-EX = Path(__file__).resolve().parents[2] / "examples" / "lateral-two-state"
+EX = ROOT / "examples" / "lateral-two-state"
 PRIMARY = ("Cl_beta", "Cl_p", "Cl_da", "Cn_beta", "Cn_r", "Cn_dr")
 OE_ESTIMATE = ("Cl_beta", "Cl_p", "Cl_r", "Cl_da", "Cl_dr", "Cn_beta", "Cn_p", "Cn_r", "Cn_da", "Cn_dr")
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict]:
-    tmp = tmp_path_factory.mktemp("lateral_two_state")
-    db = ["--db", str(tmp / "db"), "-q"]
-    steps = {
-        "init": ["db", "init"],
-        "import": ["db", "import", str(EX / "lat_doublets.csv"), "--map", str(EX / "mapping.toml"),
-                   "--aircraft", str(EX / "aircraft.toml")],
-        "group": ["db", "group", "define", "lat", "--types", "lateral_*"],
-        "preprocess": ["preprocess", "--group", "lat"],
-        "reconstruct": ["reconstruct", "--group", "lat"],
-        "fit-ee": ["fit-ee", str(EX / "model-lat.toml"), "--group", "lat"],
-        "fit-oe": ["fit-oe", "lat@lat", "--group", "lat", "--trim", "none", "--initial", "beta=0,p=0,r=0,phi=0,psi=0",
-                   "--measured-states", "V,alpha,q,theta", "--measured-variables", "beta", "--outputs", "p,r",
-                   "--solver", "gauss-newton", "--no-save", *[a for k in OE_ESTIMATE for a in ("-e", k)]],
-    }
-    out: dict[str, dict] = {"truth": json.loads((EX / "truth.json").read_text())}
-    for name, args in steps.items():
-        js = tmp / f"{name}.json"
-        assert main([*db, *args, "--json", str(js)]) == 0, name
-        out[name] = json.loads(js.read_text())
-    return out
+    """The README's commands as they stand (tests/examples/walkthrough.py), their JSON by stem."""
+    out = run_walkthrough(EX, tmp_path_factory.mktemp("lateral_two_state"))
+    assert [k for k, _ in out["fit-oe"]["results"][0]["parameters"].items()] == list(OE_ESTIMATE)
+    return {**out, "truth": json.loads((EX / "truth.json").read_text())}
 
 
 @pytest.mark.parametrize("method, sigma", [("fit-ee", "std"), ("fit-oe", "std_colored")])

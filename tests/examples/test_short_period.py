@@ -10,13 +10,12 @@ short-period derivatives within 3σ and 5 % of the truth, by equation error and 
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pytest
+from walkthrough import ROOT
+from walkthrough import run as run_walkthrough
 
-from aerofit.cli import main
-
-EX = Path(__file__).resolve().parents[2] / "examples" / "short-period"
+EX = ROOT / "examples" / "short-period"
 PRIMARY = ("CL_alpha", "Cm_alpha", "Cm_q", "Cm_de")
 
 
@@ -26,28 +25,13 @@ def _within(p: dict, truth: float) -> tuple[float, float]:
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict]:
-    tmp = tmp_path_factory.mktemp("short_period")
-    db = ["--db", str(tmp / "db"), "-q"]
+    """The README's commands as they stand (tests/examples/walkthrough.py), their JSON by stem."""
+    out = run_walkthrough(EX, tmp_path_factory.mktemp("short_period"))
     truth = json.loads((EX / "truth.json").read_text())
+    # the README gives the flight card's initial states: the trimmed state of truth.json
     init = ",".join(f"{k}={v:.6g}" for k, v in truth["initial_state"].items())
-    steps = {
-        "init": ["db", "init"],
-        "import": ["db", "import", str(EX / "sp_elevator_3211.csv"), "--map", str(EX / "mapping.toml"),
-                   "--aircraft", str(EX / "aircraft.toml")],
-        "group": ["db", "group", "define", "sp", "--types", "elevator_*"],
-        "preprocess": ["preprocess", "--group", "sp"],
-        "reconstruct": ["reconstruct", "--group", "sp"],
-        "fit-ee": ["fit-ee", str(EX / "model.toml"), "--group", "sp"],
-        "fit-oe": ["fit-oe", "short-period@sp", "--group", "sp", "--trim", "none", "--initial", init,
-                   "--outputs", "V,alpha,theta,q,ax,az", "--solver", "gauss-newton", "--no-save",
-                   *[a for k in truth["model"] for a in ("-e", k)]],
-    }
-    out: dict[str, dict] = {"truth": truth}
-    for name, args in steps.items():
-        js = tmp / f"{name}.json"
-        assert main([*db, *args, "--json", str(js)]) == 0, name
-        out[name] = json.loads(js.read_text())
-    return out
+    assert f"--initial {init} " in (EX / "README.md").read_text()
+    return {**out, "truth": truth}
 
 
 def test_air_data_come_from_the_constant_density_and_thrust_from_its_tilted_line(run: dict) -> None:

@@ -1,10 +1,11 @@
-"""Run a JSBSim example's README walkthrough through aerofit's command line and score it.
+"""Run an example's README walkthrough through aerofit's command line and score it.
 
-Each example's README (``examples/<aircraft>/README.md``) holds its walkthrough as the first
+Each example's README (``examples/<name>/README.md``) holds its walkthrough as the first
 ``bash`` block: command lines ``aerofit --db <name>-db ...`` run from the repository root.  They
 are run here as they stand, in a temporary directory (the database and the ``--json`` files are
 relative paths), through ``aerofit.cli.main``; the shell's part (expanding the file globs) is
-done here.  The scores are against the example's ``truth.json`` (JSBSim's own aerodynamics).
+done here.  The scores are against the example's ``truth.json`` (for the JSBSim examples JSBSim's
+own aerodynamics; for the others the model their generate.py flew).
 """
 
 from __future__ import annotations
