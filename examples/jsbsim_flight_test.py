@@ -210,6 +210,23 @@ JET_ERRORS = {  # the sensor errors the calibration is to find: (bias, scale fac
 }
 
 
+def jet_maneuvers(prefix: str) -> list[Maneuver]:
+    """The jet examples' programme: (record id, maneuver type, heading [deg], control, input) of an
+    elevator 3-2-1-1 (0.6 s unit), an elevator doublet, an aileron and a rudder doublet, one per
+    heading, record ids ``<prefix>01_elevator_3211`` ..."""
+    unit = 0.6
+    return [
+        (f"{prefix}01_elevator_3211", "elevator_3211", 0.0, "elevator",
+         lambda t: 0.07 * pulses(t, 1.5, [3 * unit, 2 * unit, unit, unit], [1, -1, 1, -1])),
+        (f"{prefix}02_elevator_doublet", "elevator_doublet", 90.0, "elevator",
+         lambda t: 0.07 * pulses(t, 1.5, [1.2, 1.2], [-1, 1])),
+        (f"{prefix}03_aileron_doublet", "aileron_doublet", 180.0, "aileron",
+         lambda t: 0.15 * pulses(t, 1.5, [1.5, 1.5], [1, -1])),
+        (f"{prefix}04_rudder_doublet", "rudder_doublet", 270.0, "rudder",
+         lambda t: 0.15 * pulses(t, 1.5, [2.0, 2.0], [1, -1])),
+    ]
+
+
 def write_csv(path: Path, cols: dict[str, np.ndarray], meta: dict[str, str], digits: dict[str, int]) -> None:
     names = list(cols)
     lines = [f"# {k} = {v}" for k, v in meta.items()]

@@ -41,18 +41,8 @@ import jsbsim_flight_test as ft  # noqa: E402  (examples/jsbsim_flight_test.py)
 MODEL = "737"
 
 
-_unit = 0.6
 # record id, maneuver type, heading [deg], control, input (time → normalised command)
-MANEUVERS = [
-    ("bt01_elevator_3211", "elevator_3211", 0.0, "elevator",
-     lambda t: 0.07 * ft.pulses(t, 1.5, [3 * _unit, 2 * _unit, _unit, _unit], [1, -1, 1, -1])),
-    ("bt02_elevator_doublet", "elevator_doublet", 90.0, "elevator",
-     lambda t: 0.07 * ft.pulses(t, 1.5, [1.2, 1.2], [-1, 1])),
-    ("bt03_aileron_doublet", "aileron_doublet", 180.0, "aileron",
-     lambda t: 0.15 * ft.pulses(t, 1.5, [1.5, 1.5], [1, -1])),
-    ("bt04_rudder_doublet", "rudder_doublet", 270.0, "rudder",
-     lambda t: 0.15 * ft.pulses(t, 1.5, [2.0, 2.0], [1, -1])),
-]
+MANEUVERS = ft.jet_maneuvers("bt")
 
 NOISE, ERRORS = ft.JET_NOISE, ft.JET_ERRORS  # the global5000 example's levels and sensor errors
 
