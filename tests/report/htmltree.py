@@ -78,3 +78,17 @@ def parse(text: str) -> tuple[Node, list[str]]:
     b.close()
     errors = b.errors + [f"<{n.tag}> not closed" for n in b.stack[1:]]
     return b.root, errors
+
+
+def document(path) -> Node:  # type: ignore[no-untyped-def]
+    """The parsed HTML file, asserting it nests correctly."""
+    doc, errors = parse(path.read_text(encoding="utf-8"))
+    assert not errors, errors[:5]
+    return doc
+
+
+def section(doc: Node, key: str) -> Node:
+    """The report section ``<section id=key>``, asserting it is there."""
+    sec = doc.find("section", id=key)
+    assert sec is not None, f"no section {key!r}"
+    return sec

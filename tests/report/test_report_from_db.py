@@ -10,41 +10,29 @@ import re
 
 import numpy as np
 from conftest import FIT_EE, FIT_OE, FIXED, NOT_FLOWN, build_report
-from htmltree import Node, parse
+from htmltree import document, section
 
 E_NOTATION = re.compile(r"\d[eE][-+]?\d")
-
-
-def _document(path) -> Node:
-    doc, errors = parse(path.read_text(encoding="utf-8"))
-    assert not errors, errors[:5]
-    return doc
-
-
-def _section(doc: Node, key: str) -> Node:
-    sec = doc.find("section", id=key)
-    assert sec is not None, f"no section {key!r}"
-    return sec
 
 
 def test_fits_run_by_hand_are_reported(manual_db, tmp_path):
     """After `aerofit fit-ee` and `aerofit fit-oe` (runs of stages fit-ee / fit-oe, no `aerofit run`)
     the report shows both fits, and does not say that their stages were not run."""
-    doc = _document(build_report(manual_db, tmp_path / "r.html"))
+    doc = document(build_report(manual_db, tmp_path / "r.html"))
     for key in ("fits", "parameters", "derivatives", "output_error"):
-        assert "not run" not in _section(doc, key).text, key
-    params = _section(doc, "parameters").text
+        assert "not run" not in section(doc, key).text, key
+    params = section(doc, "parameters").text
     assert all(n in params for n in FIT_EE), [n for n in FIT_EE if n not in params]
-    oe = _section(doc, "output_error")
+    oe = section(doc, "output_error")
     assert all(n in oe.text for n in FIT_OE) and "fit-oe on CCGU-lat" in oe.text
-    assert "fit-ee" in _section(doc, "fits").text  # the fit statistics name their source
+    assert "fit-ee" in section(doc, "fits").text  # the fit statistics name their source
     # nothing validated yet: the first page says so instead of scoring anything
-    assert "Not validated" in _section(doc, "overview").text
-    assert "not run" in _section(doc, "validation").text
+    assert "Not validated" in section(doc, "overview").text
+    assert "not run" in section(doc, "validation").text
 
 
 def test_first_section_answers_is_the_new_model_better(validated_report):
-    doc = _document(validated_report)
+    doc = document(validated_report)
     first = next(doc.find("body").iter("section"))
     assert first.attrs["id"] == "overview"
     val = first.find("table", id="overview-validation")
@@ -68,8 +56,8 @@ def test_first_section_answers_is_the_new_model_better(validated_report):
 
 
 def test_tables_show_only_what_was_estimated_to_the_digits_of_its_sigma(validated_report):
-    doc = _document(validated_report)
-    params = _section(doc, "parameters")
+    doc = document(validated_report)
+    params = section(doc, "parameters")
     tables = list(params.iter("table"))
     assert [t.find("caption").text.split(" ")[0] for t in tables] == ["CY", "Cl", "Cn"]  # per coefficient
     shown = set()
@@ -83,16 +71,16 @@ def test_tables_show_only_what_was_estimated_to_the_digits_of_its_sigma(validate
     assert FIXED not in params.text and NOT_FLOWN not in params.text
     assert "1 held fixed" in params.text and "1 without data" in params.text  # counted where folded
     for key in ("overview", "parameters", "output_error", "fits"):
-        for t in _section(doc, key).iter("table"):
+        for t in section(doc, key).iter("table"):
             for r in t.rows():
                 assert not any(E_NOTATION.search(c) for c in r), (key, r)
 
 
 def test_figures_are_inline_svg_with_drawn_paths(validated_report):
-    doc = _document(validated_report)
+    doc = document(validated_report)
     figures = {}
     for key in ("derivatives", "output_error", "validation"):
-        sec = _section(doc, key)
+        sec = section(doc, key)
         assert not list(sec.iter("img")), key  # vector graphics only
         svgs = list(sec.iter("svg"))
         assert svgs and all("report-figure" in s.classes() for s in svgs), key
@@ -111,7 +99,7 @@ def test_figures_are_inline_svg_with_drawn_paths(validated_report):
 def test_every_figure_can_be_opened_enlarged_without_anything_external(validated_report):
     """Each figure is a focusable target of the page's own script (no script or style from
     elsewhere), with an id a link ``#enlarge=ID`` can name; one dialog holds the enlarged one."""
-    doc = _document(validated_report)
+    doc = document(validated_report)
     figures = list(doc.iter("figure"))
     assert len(figures) >= 6
     ids = [f.attrs.get("id", "") for f in figures]
@@ -148,7 +136,7 @@ def test_derivative_figures_show_the_output_error_correction(validated_db, tmp_p
         return real(panels, title)
 
     monkeypatch.setattr(figures, "derivatives_vs_alpha", capture)
-    doc = _document(build_report(validated_db, tmp_path / "r.html"))
+    doc = document(build_report(validated_db, tmp_path / "r.html"))
     with Database.open(validated_db / "db") as db:
         oe_run = db.runs("fit-oe")[-1].id
         avg = db.load_result(oe_run, "output_error/CCGU-lat/mach_average")
@@ -170,8 +158,8 @@ def test_derivative_figures_show_the_output_error_correction(validated_db, tmp_p
             np.testing.assert_allclose(cv["oe"]["std"], std, rtol=1e-6)
             np.testing.assert_allclose(cv["value"], ee[name]["value"], rtol=1e-6)  # the EE curve beside it
             assert abs(cv["oe"]["value"][0] - TRUTH[name][2]) < 0.05 * abs(TRUTH[name][2]), (name, m)
-    svg = next(s for s in _section(doc, "derivatives").iter("svg") if s.attrs["aria-label"].startswith("Cn "))
+    svg = next(s for s in section(doc, "derivatives").iter("svg") if s.attrs["aria-label"].startswith("Cn "))
     gids = {g.attrs["id"].split("-", 1)[1] for g in svg.iter("g") if "-oe-" in g.attrs.get("id", "")}
     assert {"oe-0-0", "oe-0-1", "oe-band-0-0", "oe-band-0-1"} <= gids  # drawn, with bands
-    fig = next(f for f in _section(doc, "derivatives").iter("figure") if f.find("svg") is svg)
+    fig = next(f for f in section(doc, "derivatives").iter("figure") if f.find("svg") is svg)
     assert "∂Cn/∂β, ∂Cn/∂r̂ₛ corrected by output error at M 0.38, 0.53 (fit-oe on CCGU-lat" in fig.find("figcaption").text

@@ -11,19 +11,7 @@ import math
 
 import pytest
 from conftest import build_report
-from htmltree import Node, parse
-
-
-def _document(path) -> Node:
-    doc, errors = parse(path.read_text(encoding="utf-8"))
-    assert not errors, errors[:5]
-    return doc
-
-
-def _section(doc: Node, key: str) -> Node:
-    sec = doc.find("section", id=key)
-    assert sec is not None, f"no section {key!r}"
-    return sec
+from htmltree import Node, document, section
 
 
 def _table(sec: Node, title: str) -> list[list[str]]:
@@ -34,20 +22,20 @@ def _table(sec: Node, title: str) -> list[list[str]]:
 
 
 def _labels(doc: Node, key: str) -> list[str]:
-    return [s.attrs["aria-label"] for s in _section(doc, key).iter("svg")]
+    return [s.attrs["aria-label"] for s in section(doc, key).iter("svg")]
 
 
 @pytest.fixture(scope="module")
 def reports(grouped_db, tmp_path_factory):
     out = tmp_path_factory.mktemp("group_reports")
-    return {g: _document(build_report(grouped_db, out / f"{g or 'all'}.html", group=g))
+    return {g: document(build_report(grouped_db, out / f"{g or 'all'}.html", group=g))
             for g in (None, "CCGU-lat", "TO-lat")}
 
 
 def test_the_whole_report_holds_both_groups(reports):
     doc = reports[None]
-    assert {r[0] for r in _table(_section(doc, "campaign"), "Analysis groups")[1:]} == {"CCGU-lat", "TO-lat"}
-    assert {r[0] for r in _table(_section(doc, "fits"), "Fit statistics")[1:]} == {"CCGU-lat", "TO-lat"}
+    assert {r[0] for r in _table(section(doc, "campaign"), "Analysis groups")[1:]} == {"CCGU-lat", "TO-lat"}
+    assert {r[0] for r in _table(section(doc, "fits"), "Fit statistics")[1:]} == {"CCGU-lat", "TO-lat"}
     assert sorted(_labels(doc, "validation")) == [f"{m} validation" for m in ("lat125", "lat175", "low150")]
 
 
@@ -56,10 +44,10 @@ def test_a_group_report_holds_that_group_and_no_other(reports, grouped_db):
 
     doc = reports["CCGU-lat"]
     assert doc.find("h1").text == "aerofit report: t, group CCGU-lat"
-    camp = _section(doc, "campaign")
+    camp = section(doc, "campaign")
     assert [r[0] for r in _table(camp, "Analysis groups")[1:]] == ["CCGU-lat"]
     assert sorted(r[0] for r in _table(camp, "Maneuvers")[1:]) == ["lat125", "lat175"]
-    assert {r[0] for r in _table(_section(doc, "fits"), "Fit statistics")[1:]} == {"CCGU-lat"}
+    assert {r[0] for r in _table(section(doc, "fits"), "Fit statistics")[1:]} == {"CCGU-lat"}
     assert _labels(doc, "derivatives") == [f"{c} derivatives on CCGU-lat" for c in ("CY", "Cl", "Cn")]
     assert sorted(_labels(doc, "validation")) == ["lat125 validation", "lat175 validation"]
     body = doc.find("body").text
@@ -81,8 +69,8 @@ def test_the_report_of_an_increment_group(reports, grouped_db):
     """TO-lat: its increment fit only (dCn_beta_TO, truth 0), its maneuver's validation (not
     flown: the left-out list says why), nothing of the cruise group's maneuvers."""
     doc = reports["TO-lat"]
-    assert [r[:3] for r in _table(_section(doc, "fits"), "Fit statistics")[1:]] == [["TO-lat", "takeoff", "Cn"]]
-    (head, *rows), = [t.rows() for t in _section(doc, "parameters").iter("table")]
+    assert [r[:3] for r in _table(section(doc, "fits"), "Fit statistics")[1:]] == [["TO-lat", "takeoff", "Cn"]]
+    (head, *rows), = [t.rows() for t in section(doc, "parameters").iter("table")]
     assert [r[0] for r in rows] == ["dCn_beta_TO"]
     from aerofit import numformat as nf
     from aerofit.store import Database
@@ -116,6 +104,6 @@ def test_cli_report_group(grouped_db, tmp_path, capsys):
     out = tmp_path / "g.html"
     assert main(["--db", str(grouped_db / "db"), "-q", "report", "--model", "ee-oe", "--baseline",
                  str(grouped_db / "baseline.toml"), "--group", "TO-lat", "--out", str(out)]) == 0
-    doc = _document(out)
+    doc = document(out)
     assert doc.find("h1").text == "aerofit report: ee-oe, group TO-lat"
-    assert sorted(r[0] for r in _table(_section(doc, "campaign"), "Maneuvers")[1:]) == ["low150"]
+    assert sorted(r[0] for r in _table(section(doc, "campaign"), "Maneuvers")[1:]) == ["low150"]

@@ -11,13 +11,7 @@ import re
 import numpy as np
 import pytest
 from conftest import CALIBRATION, build_report
-from htmltree import Node, parse
-
-
-def _document(path) -> Node:
-    doc, errors = parse(path.read_text(encoding="utf-8"))
-    assert not errors, errors[:5]
-    return doc
+from htmltree import Node, document
 
 
 def _figures(doc: Node, key: str) -> list[tuple[Node, str]]:
@@ -44,7 +38,7 @@ def test_validation_overlays_shade_the_part60_tolerance(validated_report, valida
     from aerofit.store import Database
     from aerofit.validate.qualification import qualify
 
-    figs = {svg.attrs["aria-label"].split()[0]: (svg, cap) for svg, cap in _figures(_document(validated_report),
+    figs = {svg.attrs["aria-label"].split()[0]: (svg, cap) for svg, cap in _figures(document(validated_report),
                                                                                       "validation")}
     assert set(figs) == {"lat125", "lat175", "low150"}
     with Database.open(validated_db / "db") as db:
@@ -75,7 +69,7 @@ def test_validation_overlays_shade_the_part60_tolerance(validated_report, valida
 def test_equation_error_fits_drawn_per_maneuver_with_residuals(validated_report, validated_db):
     from aerofit.store import Database
 
-    figs = _figures(_document(validated_report), "ee_histories")
+    figs = _figures(document(validated_report), "ee_histories")
     with Database.open(validated_db / "db") as db:
         run = db.runs("fit-ee")[-1].id
         stored = {c: db.load_result(run, f"equation_error/CCGU-lat/{c}") for c in ("CY", "Cl", "Cn")}
@@ -102,7 +96,7 @@ def test_calibration_per_block_with_sigma(calibrated_report, calibrated_db):
     from aerofit import numformat as nf
     from aerofit.store import Database
 
-    doc = _document(calibrated_report)
+    doc = document(calibrated_report)
     sec = doc.find("section", id="calibration")
     with Database.open(calibrated_db / "db") as db:
         records = {r.block: r.payload for r in db.calibrations(run_id=db.runs("calibrate")[-1].id)}
