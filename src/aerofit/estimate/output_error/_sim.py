@@ -160,31 +160,13 @@ class AerofitSimProblem:
         if both:
             raise EstimationError(f"states {sorted(both)} are both measured and held")
         self.notes: list[str] = []
-        metas0 = [_as_maneuver(item, i)[2] for i, item in enumerate(maneuvers)]
-        record_rho = [(m.get("loading") or {}).get("rho") for m in metas0]
-        densities: list[float | None] = [None] * len(metas0)
-        if density is None and any(r is not None for r in record_rho):
-            if not all(r is not None for r in record_rho):
-                some = [str(m.get("maneuver_id", i)) for i, (m, r) in enumerate(zip(metas0, record_rho, strict=True))
-                        if r is not None]
-                raise EstimationError(f"maneuvers {some} give a constant air density (loading rho) and the others "
-                                      "do not: fit them apart, or give one density for all")
-            from_records = [float(r) for r in record_rho if r is not None]
-            densities = list(from_records)
-            self.notes.append("constant air density from the records' loading rho "
-                              f"({', '.join(f'{r:.6g}' for r in dict.fromkeys(from_records))} kg/m^3), flown at its "
-                              "ISA density altitude, held")
-        elif density is not None:
-            densities = [density] * len(metas0)
-        if any(d is not None for d in densities):
-            density = densities[0] if density is None else density
+        self._densities, note = _flight_densities(density, [_as_maneuver(item, i)[2] for i, item in enumerate(maneuvers)])
+        if note:
+            self.notes.append(note)
+        if self._densities and self._densities[0] is not None:  # all maneuvers or none
             if "h" in measured_states:
                 raise EstimationError("density: a constant density holds the altitude; 'h' cannot also be measured")
-            if not (isinstance(density, (int, float)) and math.isfinite(float(density)) and float(density) > 0.0):
-                raise EstimationError(f"density must be a positive number [kg/m^3], got {density!r}")
             hold_states = tuple(dict.fromkeys((*hold_states, "h")))
-        self.density = None if density is None else float(density)
-        self._densities = densities
         if initial_values and trim != "none":
             raise EstimationError(f"initial_values are the start of an untrimmed run: use trim='none' (got trim={trim!r})")
         self.model = model
@@ -487,6 +469,31 @@ class AerofitSimProblem:
                 at[b] = float(sets[idx[b]].t[fail_k[b]])
         oi = [OUTPUT_NAMES.index(o) for o in self.output_names]
         return outputs[:, :, oi], status != 0, tuple(REASONS[s] for s in status), at
+
+
+def _flight_densities(density: float | None, metas: Sequence[Mapping[str, Any]]) -> tuple[list[float | None], str]:
+    """Per maneuver the constant air density flown [kg/m^3] (None: the ISA of the integrated
+    altitude) and the note saying where it came from: *density* for all, else each maneuver's
+    ``loading`` rho when every maneuver has one."""
+    def checked(x: Any, what: str) -> float:
+        if not (isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(float(x)) and float(x) > 0.0):
+            raise EstimationError(f"{what} must be a positive number [kg/m^3], got {x!r}")
+        return float(x)
+
+    if density is not None:
+        return [checked(density, "density")] * len(metas), ""
+    rho = [(m.get("loading") or {}).get("rho") for m in metas]
+    if all(r is None for r in rho):
+        return [None] * len(metas), ""
+    if any(r is None for r in rho):
+        some = [str(m.get("maneuver_id", i)) for i, (m, r) in enumerate(zip(metas, rho, strict=True)) if r is not None]
+        raise EstimationError(f"maneuvers {some} give a constant air density (loading rho) and the others do not: "
+                              "fit them apart, or give one density for all")
+    vals: list[float | None] = [checked(r, f"maneuver {m.get('maneuver_id', i)!s}: loading rho")
+                                for i, (m, r) in enumerate(zip(metas, rho, strict=True))]
+    shown = ", ".join(f"{r:.6g}" for r in dict.fromkeys(v for v in vals if v is not None))
+    return vals, (f"constant air density from the records' loading rho ({shown} kg/m^3), flown at its ISA density "
+                  "altitude, held")
 
 
 def _at_density_altitude(hist: Any, density: float, delta_T: float, mid: str) -> Any:
