@@ -21,7 +21,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -40,6 +40,60 @@ _X0_SCALE = {"V": 1.0, "alpha": 0.01, "beta": 0.01, "phi": 0.01, "theta": 0.01, 
 _LONGITUDINAL = {"CL", "CD", "CX", "CZ", "Cm"}
 
 TrimKind = Literal["longitudinal", "general", "none"]
+
+
+@dataclass
+class BatchSetup:
+    """The trajectories of one :meth:`AerofitSimProblem.simulate` call, trimmed and started.
+
+    ``run`` indexes the trajectories that are simulated (the others' trim failed: ``diverged``,
+    ``reasons``, ``fail_time`` already say so); for each of them ``idx`` picks its input set of
+    ``sets`` (``set_man``: the maneuver of each set), ``x0s`` and ``thetas`` its initial
+    simulator state and parameter vector.
+    """
+
+    k: int
+    which: np.ndarray
+    diverged: np.ndarray
+    reasons: list[str]
+    fail_time: np.ndarray
+    run: np.ndarray
+    sets: list[Any]
+    set_man: list[int]
+    idx: np.ndarray
+    x0s: np.ndarray
+    thetas: np.ndarray
+    t0: list[float]
+
+    def record(self, out: np.ndarray, div: np.ndarray, reasons: Sequence[str], at: np.ndarray,
+               outputs: np.ndarray) -> None:
+        """Write the run trajectories' outputs (and divergences) into the batch arrays."""
+        for j, b in enumerate(self.run):
+            outputs[b, :out.shape[1]] = out[j]
+            self.diverged[b] = bool(div[j])
+            self.reasons[b] = reasons[j]
+            self.fail_time[b] = float(at[j]) - self.t0[int(self.which[b])] if div[j] else math.nan
+
+
+@dataclass
+class KernelArrays:
+    """:func:`aerofit.sim._integrate.run_batch_serial`'s arguments for a :class:`BatchSetup`
+    (without the output buffers), one row per run trajectory; ``which`` indexes ``U``/``OV``."""
+
+    X0: np.ndarray
+    U: np.ndarray
+    OV: np.ndarray
+    mask: np.ndarray
+    nsamp: np.ndarray
+    dt: np.ndarray
+    which: np.ndarray
+    substeps: int
+    thetas: np.ndarray
+    active: np.ndarray
+    ca: Any
+    ac: np.ndarray
+    thrust: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    n_max: int
 
 
 def _as_maneuver(item: Any, i: int) -> tuple[str, Any, dict[str, Any]]:
@@ -299,6 +353,25 @@ class AerofitSimProblem:
         return np.array([_X0_SCALE[n] for n in INITIAL_STATE_NAMES])
 
     def simulate(self, thetas: np.ndarray, which: np.ndarray, x0_offsets: np.ndarray | None = None) -> SimBatch:
+        setup = self.batch_setup(thetas, which, x0_offsets)
+        outputs = np.full((setup.k, max(inp.n for inp in self._inputs), len(self.output_names)), np.nan)
+        if setup.run.size:
+            if self.override:
+                out, div, rea, at = self._run_override(setup)
+            else:
+                from ...sim import OUTPUT_NAMES, simulate
+
+                res = simulate(self.sim_model, setup.sets, setup.x0s, theta=setup.thetas, input_index=setup.idx,
+                               substeps=self.substeps, mode="absolute")
+                oi = [OUTPUT_NAMES.index(o) for o in self.output_names]
+                out = res.outputs[:, :, oi]
+                div, rea, at = np.asarray(res.diverged), res.reasons, np.asarray(res.diverged_at)
+            setup.record(out, div, rea, at, outputs)
+        return SimBatch(outputs, setup.diverged, tuple(setup.reasons), setup.fail_time)
+
+    def batch_setup(self, thetas: np.ndarray, which: np.ndarray, x0_offsets: np.ndarray | None = None) -> BatchSetup:
+        """Trim (cached) and initial state of each trajectory of a :meth:`simulate` call; the
+        trajectories whose trim failed are marked diverged and left out of ``run``."""
         from ...sim import initial_state
         from ...sim._layout import I_GUST, I_WIND
 
@@ -311,9 +384,6 @@ class AerofitSimProblem:
                                                             (*self.measured_states, *self.hold_states)
                                                             if s in INITIAL_STATE_NAMES]] != 0):
             raise EstimationError("initial-state offsets of overridden states cannot be estimated")
-        n_max = max(inp.n for inp in self._inputs)
-        n_out = len(self.output_names)
-        outputs = np.full((k, n_max, n_out), np.nan)
         diverged = np.zeros(k, dtype=bool)
         reasons = [""] * k
         fail_time = np.full(k, np.nan)
@@ -342,29 +412,12 @@ class AerofitSimProblem:
                                    gust_body=U0[I_GUST:I_GUST + 3])
             set_keys.append((m, key))
             run.append(b)
-        if run:
-            uniq = list(dict.fromkeys(set_keys))
-            pos = {kk: i for i, kk in enumerate(uniq)}
-            sets = [batch_sets[kk] for kk in uniq]
-            idx = np.array([pos[kk] for kk in set_keys], dtype=np.int64)
-            rb = np.array(run, dtype=np.int64)
-            if self.override:
-                out, div, rea, at = self._run_override(sets, [kk[0] for kk in uniq], x0s[rb], thetas[rb], idx,
-                                                       [x0s[b] for b in rb])
-            else:
-                from ...sim import OUTPUT_NAMES, simulate
-
-                res = simulate(self.sim_model, sets, x0s[rb], theta=thetas[rb], input_index=idx, substeps=self.substeps,
-                               mode="absolute")
-                oi = [OUTPUT_NAMES.index(o) for o in self.output_names]
-                out = res.outputs[:, :, oi]
-                div, rea, at = np.asarray(res.diverged), res.reasons, np.asarray(res.diverged_at)
-            for j, b in enumerate(rb):
-                outputs[b, :out.shape[1]] = out[j]
-                diverged[b] = bool(div[j])
-                reasons[b] = rea[j]
-                fail_time[b] = float(at[j]) - self._t0[int(which[b])] if div[j] else math.nan
-        return SimBatch(outputs, diverged, tuple(reasons), fail_time)
+        uniq = list(dict.fromkeys(set_keys))
+        pos = {kk: i for i, kk in enumerate(uniq)}
+        rb = np.array(run, dtype=np.int64)
+        return BatchSetup(k, which, diverged, reasons, fail_time, rb, [batch_sets[kk] for kk in uniq],
+                          [kk[0] for kk in uniq], np.array([pos[kk] for kk in set_keys], dtype=np.int64),
+                          x0s[rb], thetas[rb], self._t0)
 
     # ---- internals ----------------------------------------------------------------------------
     def _measured_initial(self, hist: Any, n_avg: int, mid: str, given: Mapping[str, float]) -> np.ndarray:
@@ -404,13 +457,15 @@ class AerofitSimProblem:
             self._input_sets[(m, key)] = replace(inp, name=self.maneuver_ids[m])
         return self._input_sets[(m, key)]
 
-    def _run_override(self, sets: list[Any], set_man: list[int], X0: np.ndarray, thetas: np.ndarray, idx: np.ndarray,
-                      x0_list: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, tuple[str, ...], np.ndarray]:
-        from ...sim import OUTPUT_NAMES
-        from ...sim._layout import N_IN, N_OUT, N_STATE, REASONS
-        from ...sim.simulate import kernel_array, run_kernel
+    def kernel_arrays(self, setup: BatchSetup) -> KernelArrays:
+        """The batch kernel's arguments for *setup*'s trajectories, one input (and override) set
+        per trajectory where held states need their own values; the initial states start on the
+        override."""
+        from ...sim._layout import N_IN
+        from ...sim.simulate import kernel_array
         from ._kernel import N_OV, OVERRIDE_NAMES, apply_override
 
+        sets, set_man, X0, thetas, idx = setup.sets, setup.set_man, setup.x0s, setup.thetas, setup.idx
         sm = self.sim_model
         M = len(sets)
         B = X0.shape[0]
@@ -452,21 +507,31 @@ class AerofitSimProblem:
         act = np.stack([act_sets[idx2[b]] for b in range(B)])
         ac = sm.pack(sm.uses_angle_rates(thetas))
         tn1, tm, ta, tt = sm.thrust_arrays()
-        states = np.empty((B, n_max, N_STATE))
-        outputs = np.empty((B, n_max, N_OUT))
-        status = np.zeros(B, dtype=np.int64)
-        fail_k = np.zeros(B, dtype=np.int64)
         # the simulator's batch kernel, every array as simulate() passes it: one compiled signature
         K = kernel_array
-        run_kernel((K(X0), K(U), K(OV), K(self._ov_mask, np.bool_), K(nsamp, np.int64), K(dts), K(idx2, np.int64),
-                    int(self.substeps), K(thetas), K(act, np.bool_), sm.ca, K(ac), K(tn1), K(tm), K(ta), K(tt), states,
-                    outputs, status, fail_k))
+        return KernelArrays(K(X0), K(U), K(OV), K(self._ov_mask, np.bool_), K(nsamp, np.int64), K(dts),
+                            K(idx2, np.int64), int(self.substeps), K(thetas), K(act, np.bool_), sm.ca, K(ac),
+                            (K(tn1), K(tm), K(ta), K(tt)), n_max)
+
+    def _run_override(self, setup: BatchSetup) -> tuple[np.ndarray, np.ndarray, tuple[str, ...], np.ndarray]:
+        from ...sim import OUTPUT_NAMES
+        from ...sim._layout import N_OUT, N_STATE, REASONS
+        from ...sim.simulate import run_kernel
+
+        a = self.kernel_arrays(setup)
+        B = a.X0.shape[0]
+        states = np.empty((B, a.n_max, N_STATE))
+        outputs = np.empty((B, a.n_max, N_OUT))
+        status = np.zeros(B, dtype=np.int64)
+        fail_k = np.zeros(B, dtype=np.int64)
+        run_kernel((a.X0, a.U, a.OV, a.mask, a.nsamp, a.dt, a.which, a.substeps, a.thetas, a.active, a.ca, a.ac,
+                    *a.thrust, states, outputs, status, fail_k))
         at = np.full(B, np.nan)
         for b in range(B):
-            n = nsamp[idx2[b]]
+            n = a.nsamp[a.which[b]]
             outputs[b, n:] = np.nan
             if status[b] != 0:
-                at[b] = float(sets[idx[b]].t[fail_k[b]])
+                at[b] = float(setup.sets[setup.idx[b]].t[fail_k[b]])
         oi = [OUTPUT_NAMES.index(o) for o in self.output_names]
         return outputs[:, :, oi], status != 0, tuple(REASONS[s] for s in status), at
 
