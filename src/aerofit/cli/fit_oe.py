@@ -77,6 +77,19 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                    help="nl2sol (default): adaptive trust-region solver, the ML noise covariance R "
                         "re-estimated between solves; gauss-newton: R re-estimated at every iterate, "
                         "the book's method, the same optimum in fewer simulations; trf, lm: SciPy")
+    p.add_argument("--method", choices=("output-error", "filter-error"), default=None,
+                   help="output-error (default): the simulation fits the outputs; filter-error: a Kalman "
+                        "filter on the simulation forms the residuals and turbulence is estimated as process "
+                        "noise (docs/FILTER_ERROR.md)")
+    p.add_argument("--process-noise", metavar="LIST", default=None,
+                   help="filter error: states with process noise, gust states u_g,v_g,w_g [m/s] or physical "
+                        "states (default from the outputs: v_g lateral, w_g longitudinal, u_g with V)")
+    p.add_argument("--gust-scale-length", type=float, default=None, metavar="L",
+                   help="filter error: scale length of the gust states [m] (default 533.4, 1750 ft; time "
+                        "constant L/V)")
+    p.add_argument("--gust-model", choices=("dryden", "first-order"), default=None,
+                   help="filter error: the gust states' shaping filters, dryden (default: u first order, v and "
+                        "w second order) or first-order for every component")
     p.add_argument("--max-iterations", type=int, default=50)
     p.add_argument("--aircraft", metavar="NAME", help="stored aircraft (default: from the maneuvers)")
     p.add_argument("--revision", default="latest", help="time-history revision (default latest)")
@@ -160,9 +173,17 @@ def cmd_fit_oe(args: argparse.Namespace) -> int:
     outputs = _list(args.outputs) if args.outputs else _DEFAULT_OUTPUTS[args.axis]
     estimate = parse_estimate(args.estimate, args.bound)
     noise = _assignments(args.noise, "--noise", "OUTPUT=SIGMA")
+    fe: dict[str, Any] = {}
+    if args.method == "filter-error":
+        fe = {"method": "filter-error", "process_noise": _list(args.process_noise) if args.process_noise else None,
+              "gust_scale_length": 533.4 if args.gust_scale_length is None else args.gust_scale_length,
+              "gust_model": args.gust_model or "dryden"}
+    elif args.process_noise is not None or args.gust_scale_length is not None or args.gust_model is not None:
+        raise EstimationError("--process-noise, --gust-scale-length and --gust-model are filter-error settings: "
+                              "add --method filter-error")
     est = OutputErrorEstimator(estimate, outputs, cost=args.cost, noise_std=noise or None,
                                initial_states=_list(args.initial_states), output_biases=_list(args.output_biases),
-                               solver=args.solver or "nl2sol", max_iterations=args.max_iterations)
+                               solver=args.solver or "nl2sol", max_iterations=args.max_iterations, **fe)
     sim_options = {"trim": args.trim, "controls": args.controls, "thrust": args.thrust,
                    "measured_states": _list(args.measured_states), "hold_states": _list(args.hold_states),
                    "calibrated_wind": bool(args.calibrated_wind)}
@@ -305,6 +326,14 @@ def _campaign_fit(args: argparse.Namespace) -> int:
         kw["turbulence_draws"] = args.turbulence_draws
     if args.solver is not None:
         kw["solver"] = args.solver
+    if args.method is not None:
+        kw["method"] = args.method
+    if args.process_noise is not None:
+        kw["process_noise"] = list(_list(args.process_noise))
+    if args.gust_scale_length is not None:
+        kw["gust_scale_length"] = args.gust_scale_length
+    if args.gust_model is not None:
+        kw["gust_model"] = args.gust_model
     merged = options_from(args, "fit-oe", kw)
     options = OutputErrorStageOptions.from_dict(merged)
     return run_campaign_stage(args, "output_error", lambda ws, engine: runner.run(ws, engine, options), merged)

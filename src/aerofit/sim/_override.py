@@ -40,6 +40,37 @@ def interp_override(OV, k, f, n, out):  # type: ignore[no-untyped-def]
 
 
 @njit(**_JIT)
+def quat_euler(q0, q1, q2, q3):  # type: ignore[no-untyped-def]
+    """3-2-1 Euler angles (φ, θ, ψ) of the unit quaternion (q0, q1, q2, q3), earth to body."""
+    phi = math.atan2(2.0 * (q0 * q1 + q2 * q3), 1.0 - 2.0 * (q1 * q1 + q2 * q2))
+    theta = math.asin(min(max(2.0 * (q0 * q2 - q3 * q1), -1.0), 1.0))
+    psi = math.atan2(2.0 * (q0 * q3 + q1 * q2), 1.0 - 2.0 * (q2 * q2 + q3 * q3))
+    return phi, theta, psi
+
+
+@njit(**_JIT)
+def air_velocity(q0, q1, q2, q3, vx, vy, vz, u):  # type: ignore[no-untyped-def]
+    """Body-axis velocity of the air mass (wind of *u* in NED, rotated by the quaternion, which
+    need not be a unit one, plus the body-axis gust of *u*) and the aircraft's velocity
+    (vx, vy, vz) relative to it: (wbx, wby, wbz, ua, va, wa)."""
+    c11 = q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3
+    c12 = 2.0 * (q1 * q2 + q0 * q3)
+    c13 = 2.0 * (q1 * q3 - q0 * q2)
+    c21 = 2.0 * (q1 * q2 - q0 * q3)
+    c22 = q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3
+    c23 = 2.0 * (q2 * q3 + q0 * q1)
+    c31 = 2.0 * (q1 * q3 + q0 * q2)
+    c32 = 2.0 * (q2 * q3 - q0 * q1)
+    c33 = q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3
+    nq2 = q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3
+    wn, we, wd = u[I_WIND], u[I_WIND + 1], u[I_WIND + 2]
+    wbx = (c11 * wn + c12 * we + c13 * wd) / nq2 + u[I_GUST]
+    wby = (c21 * wn + c22 * we + c23 * wd) / nq2 + u[I_GUST + 1]
+    wbz = (c31 * wn + c32 * we + c33 * wd) / nq2 + u[I_GUST + 2]
+    return wbx, wby, wbz, vx - wbx, vy - wby, vz - wbz
+
+
+@njit(**_JIT)
 def apply_override(x, u, ov, mask):  # type: ignore[no-untyped-def]
     """Write the masked override quantities *ov* (N_OV) into state *x* in place."""
     att = mask[3] or mask[4] or mask[5]
@@ -48,9 +79,7 @@ def apply_override(x, u, ov, mask):  # type: ignore[no-untyped-def]
     if att:
         nq = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
         q0, q1, q2, q3 = q0 / nq, q1 / nq, q2 / nq, q3 / nq
-        phi = math.atan2(2.0 * (q0 * q1 + q2 * q3), 1.0 - 2.0 * (q1 * q1 + q2 * q2))
-        theta = math.asin(min(max(2.0 * (q0 * q2 - q3 * q1), -1.0), 1.0))
-        psi = math.atan2(2.0 * (q0 * q3 + q1 * q2), 1.0 - 2.0 * (q2 * q2 + q3 * q3))
+        phi, theta, psi = quat_euler(q0, q1, q2, q3)
         if mask[3]:
             phi = ov[3]
         if mask[4]:
@@ -72,21 +101,7 @@ def apply_override(x, u, ov, mask):  # type: ignore[no-untyped-def]
         q0, q1, q2, q3 = n0, n1, n2, n3
         x[6], x[7], x[8], x[9] = q0, q1, q2, q3
     if vel:
-        c11 = q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3
-        c12 = 2.0 * (q1 * q2 + q0 * q3)
-        c13 = 2.0 * (q1 * q3 - q0 * q2)
-        c21 = 2.0 * (q1 * q2 - q0 * q3)
-        c22 = q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3
-        c23 = 2.0 * (q2 * q3 + q0 * q1)
-        c31 = 2.0 * (q1 * q3 + q0 * q2)
-        c32 = 2.0 * (q2 * q3 - q0 * q1)
-        c33 = q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3
-        nq2 = q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3
-        wn, we, wd = u[I_WIND], u[I_WIND + 1], u[I_WIND + 2]
-        wbx = (c11 * wn + c12 * we + c13 * wd) / nq2 + u[I_GUST]
-        wby = (c21 * wn + c22 * we + c23 * wd) / nq2 + u[I_GUST + 1]
-        wbz = (c31 * wn + c32 * we + c33 * wd) / nq2 + u[I_GUST + 2]
-        ua, va, wa = x[3] - wbx, x[4] - wby, x[5] - wbz
+        wbx, wby, wbz, ua, va, wa = air_velocity(q0, q1, q2, q3, x[3], x[4], x[5], u)
         V = math.sqrt(ua * ua + va * va + wa * wa)
         alpha = math.atan2(wa, ua)
         beta = math.asin(min(max(va / V, -1.0), 1.0))

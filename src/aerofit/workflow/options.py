@@ -143,6 +143,14 @@ class OutputErrorStageOptions:
     solver : ``"nl2sol"`` (adaptive trust-region solver, the ML noise covariance re-estimated
         between solves) or ``"gauss-newton"`` (the noise covariance re-estimated at every
         iterate: the same optimum in fewer simulations).
+    method : ``"output-error"`` (the simulation fits the outputs) or ``"filter-error"`` (a
+        Kalman filter on the simulation, turbulence estimated as process noise: docs/FILTER_ERROR.md).
+    process_noise : filter error: the states carrying process noise (gust states ``u_g v_g
+        w_g``, or physical states); empty: chosen from the outputs (``v_g`` lateral, ``w_g``
+        longitudinal, ``u_g`` with ``V``).
+    gust_scale_length : filter error: the gust states' scale length [m] (time constant L/V).
+    gust_model : filter error: ``"dryden"`` (u first order, v and w second order) or
+        ``"first-order"`` shaping filters of the gust states.
     """
 
     estimate: tuple[str, ...] = ("Cn_beta", "Cn_rs", "Cn_dr")
@@ -151,6 +159,10 @@ class OutputErrorStageOptions:
     uncertainty: tuple[str, ...] = ()
     turbulence_draws: int = 16
     solver: str = "nl2sol"
+    method: str = "output-error"
+    process_noise: tuple[str, ...] = ()
+    gust_scale_length: float = 533.4
+    gust_model: str = "dryden"
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], origin: str = "options") -> OutputErrorStageOptions:
@@ -172,17 +184,45 @@ class OutputErrorStageOptions:
         solver = d.get("solver", default.solver)
         if solver not in OE_SOLVERS:
             raise SchemaError(f"{where} solver must be one of {list(OE_SOLVERS)}, got {solver!r}")
+        method = d.get("method", default.method)
+        if method not in ("output-error", "filter-error"):
+            raise SchemaError(f"{where} method must be 'output-error' or 'filter-error', got {method!r}")
+        pn = _str_tuple(d.get("process_noise", []), "process_noise", where)
+        from ..estimate.filter_error.nonlinear import PROCESS_NOISE_NAMES
+
+        for name in pn:
+            if name not in PROCESS_NOISE_NAMES:
+                raise SchemaError(f"{where} process_noise: {name!r} is not a filter state{suggest(name, PROCESS_NOISE_NAMES)}; "
+                                  f"choose from {list(PROCESS_NOISE_NAMES)}")
+        L = d.get("gust_scale_length", default.gust_scale_length)
+        if not isinstance(L, (int, float)) or isinstance(L, bool) or not (L > 0 and math.isfinite(L)):
+            raise SchemaError(f"{where} gust_scale_length must be a positive length [m], got {L!r}")
+        gm = d.get("gust_model", default.gust_model)
+        if gm not in ("dryden", "first-order"):
+            raise SchemaError(f"{where} gust_model must be 'dryden' or 'first-order', got {gm!r}")
         return cls(estimate=_str_tuple(d.get("estimate", list(default.estimate)), "estimate", where),
                    outputs=_str_tuple(d.get("outputs", list(default.outputs)), "outputs", where),
                    maneuver_types=_str_tuple(d.get("maneuver_types", list(default.maneuver_types)),
                                              "maneuver_types", where),
                    uncertainty=_str_tuple(list(unc), "uncertainty", where), turbulence_draws=draws,
-                   solver=solver)
+                   solver=solver, method=method, process_noise=pn, gust_scale_length=float(L),
+                   gust_model=gm)
 
     def to_dict(self) -> dict[str, Any]:
         return {"estimate": list(self.estimate), "outputs": list(self.outputs),
                 "maneuver_types": list(self.maneuver_types), "uncertainty": list(self.uncertainty),
-                "turbulence_draws": self.turbulence_draws, "solver": self.solver}
+                "turbulence_draws": self.turbulence_draws, "solver": self.solver, "method": self.method,
+                "process_noise": list(self.process_noise), "gust_scale_length": self.gust_scale_length,
+                "gust_model": self.gust_model}
+
+    def estimator_options(self) -> dict[str, Any]:
+        """The keywords of :class:`~aerofit.estimate.output_error.estimator.OutputErrorEstimator`
+        these options set besides the estimate and the outputs."""
+        kw: dict[str, Any] = {"solver": self.solver}
+        if self.method == "filter-error":
+            kw.update(method=self.method, process_noise=self.process_noise or None,
+                      gust_scale_length=self.gust_scale_length, gust_model=self.gust_model)
+        return kw
 
 
 @dataclass(frozen=True)

@@ -451,6 +451,14 @@ class OutputErrorResult:
     # the σ per output the last solve weighted the residuals with (1/σ²), shaped like noise_std:
     # the ML pass's R (≈ noise_std), or WLS's fixed weights; empty when unknown
     weight_std: np.ndarray = field(default_factory=lambda: np.empty(0))
+    # the filter-error method's noise model and filter, when the fit was made by filter error
+    # (estimate/filter_error/nonlinear.py): process noise, measurement noise, gains, passes
+    filter_error: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def method(self) -> str:
+        """``"filter_error"`` or ``"output_error"``: how the residuals were formed (the JSON's ``method``)."""
+        return "filter_error" if self.filter_error else "output_error"
 
     def __post_init__(self) -> None:
         for f in ("base", "increment", "std", "std_colored", "cov", "cov_colored", "reference", "nuisance",
@@ -556,7 +564,7 @@ class OutputErrorResult:
                  {m.maneuver_id: dict(zip(self.output_names, self.noise_std[i].tolist(), strict=True))
                   for i, m in enumerate(self.maneuvers)})
         return {
-            "method": "output_error",
+            "method": self.method,
             "model": self.model.name if self.model is not None else None,
             "maneuvers": list(self.maneuver_ids),
             "mach": {m.maneuver_id: m.mach for m in self.maneuvers},
@@ -585,6 +593,7 @@ class OutputErrorResult:
                                 "sensitivity": np.asarray(self.calibration["sensitivity"], float).tolist()}}
                if self.calibration else {}),
             **({"turbulence": {k: v for k, v in self.turbulence.items() if k != "cov"}} if self.turbulence else {}),
+            **({"filter_error": dict(self.filter_error)} if self.filter_error else {}),
             **self._vocabulary_missing(),
         }
 
@@ -724,6 +733,25 @@ class OutputErrorEstimator:
         ML stops when every noise variance changes by less than this fraction.
     callback : callable(OEIteration), optional
         Called at every accepted iterate (progress reporting).
+    method : {"output-error", "filter-error"}
+        ``"filter-error"``: a Kalman filter on the simulation forms the residuals (the
+        innovations) and turbulence is estimated as process noise
+        (:mod:`aerofit.estimate.filter_error.nonlinear`); only :meth:`fit` supports it.
+    process_noise : sequence of str, optional
+        Filter error: the states that carry process noise, gust states ``u_g v_g w_g`` (σ in
+        m/s) or physical states (``alpha``, ``q``, ...: white noise); default
+        :func:`~aerofit.estimate.filter_error.nonlinear.default_process_noise` of the outputs
+        (``w_g`` for longitudinal outputs, ``v_g`` for lateral ones, ``u_g`` with ``V``).
+    process_noise_start : mapping, optional
+        Filter error: start values of the intensities (default 0.5 m/s for gusts); all zero
+        means none (the fit is then output error's).
+    gust_scale_length : float
+        Filter error: the gust states' scale length L [m]; their time constant is L/V.
+    gust_model : {"dryden", "first-order"}
+        Filter error: the gust states' shaping filters, Dryden's (u first order, v and w second
+        order) or first order for every component.
+    filter_passes : int
+        Filter error: most passes of the noise step and the parameter step.
     """
 
     def __init__(
@@ -746,7 +774,21 @@ class OutputErrorEstimator:
         ml_rtol: float = 2e-3,
         colored_residuals: bool = True,
         callback: Callable[[OEIteration], None] | None = None,
+        method: Literal["output-error", "filter-error"] = "output-error",
+        process_noise: Sequence[str] | None = None,
+        process_noise_start: Mapping[str, float] | None = None,
+        gust_scale_length: float = 533.4,
+        gust_model: str = "dryden",
+        filter_passes: int = 8,
     ) -> None:
+        if method not in ("output-error", "filter-error"):
+            raise EstimationError(f"method must be 'output-error' or 'filter-error', got {method!r}")
+        self.method = method
+        self.process_noise = None if process_noise is None else tuple(process_noise)
+        self.process_noise_start = dict(process_noise_start or {})
+        self.gust_scale_length = float(gust_scale_length)
+        self.gust_model = gust_model
+        self.filter_passes = int(filter_passes)
         if cost not in ("ml", "wls"):
             raise EstimationError(f"cost must be 'ml' or 'wls', got {cost!r}")
         if sensitivity not in _REL_STEP:
@@ -789,7 +831,10 @@ class OutputErrorEstimator:
                 "output_biases": list(self.output_biases), "sensitivity": self.sensitivity, "solver": self.solver,
                 "noise_per_maneuver": self.noise_per_maneuver, "max_iterations": self.max_iterations,
                 "xtol": self.xtol, "ftol": self.ftol, "gtol": self.gtol, "ml_passes": self.ml_passes,
-                "ml_rtol": self.ml_rtol}
+                "ml_rtol": self.ml_rtol,
+                **({"method": self.method, "process_noise": None if self.process_noise is None else list(self.process_noise),
+                    "process_noise_start": dict(self.process_noise_start), "gust_scale_length": self.gust_scale_length,
+                    "gust_model": self.gust_model, "filter_passes": self.filter_passes} if self.method == "filter-error" else {})}
 
     # ---- entry points ------------------------------------------------------------------------
     def prepare_model(self, model: AeroModel) -> AeroModel:
@@ -804,6 +849,10 @@ class OutputErrorEstimator:
         """
         from ._sim import AerofitSimProblem
 
+        if self.method == "filter-error":
+            from ..filter_error.nonlinear import fit_filter_error_6dof
+
+            return fit_filter_error_6dof(self, model, maneuvers, aircraft, sim_options)
         model2 = self.prepare_model(model)
         problem = AerofitSimProblem(model2, maneuvers, aircraft, outputs=self.outputs, **sim_options)
         result = self.fit_problem(problem, model2)
@@ -813,12 +862,14 @@ class OutputErrorEstimator:
             result = replace(result, message="; ".join([result.message, *problem.notes]))
         return result
 
-    def fit_problem(self, problem: SimulationProblem, model: AeroModel | None = None) -> OutputErrorResult:
+    def fit_problem(self, problem: SimulationProblem, model: AeroModel | None = None, *,
+                    start: np.ndarray | None = None) -> OutputErrorResult:
         """Fit on any :class:`~aerofit.estimate.output_error.problem.SimulationProblem`.
 
         *model* is the (prepared) aero model whose parameters ``problem.theta0`` holds; without
         it the estimate entries must be names in ``problem.parameter_names`` and no corrected
-        model is returned.
+        model is returned.  *start*: the unknown vector to start from (a previous result's
+        ``increment`` then ``nuisance``), instead of zero increments and offsets.
         """
         check_problem(problem, self.outputs)
         if model is not None:
@@ -834,7 +885,7 @@ class OutputErrorEstimator:
             if s not in problem.initial_state_names:
                 raise EstimationError(f"initial state {s!r} cannot be estimated by {type(problem).__name__}"
                                       f"{suggest(s, problem.initial_state_names)}; supported: {problem.initial_state_names}")
-        return _Fit(self, problem, unk, model).run()
+        return _Fit(self, problem, unk, model).run(start)
 
     def _fit_at(self, result: OutputErrorResult, model2: AeroModel, maneuvers: Sequence[Any], aircraft: Any,
                 sim_options: Mapping[str, Any]) -> tuple[_Fit, np.ndarray]:
@@ -1179,14 +1230,20 @@ class _Fit:
         return 0.5 * float(sum(np.sum((e * self.sqrt_w[m]) ** 2) for m, e in enumerate(self.errors(yh))))
 
     # ---- run ---------------------------------------------------------------------------------
-    def run(self) -> OutputErrorResult:
+    def run(self, start_z: np.ndarray | None = None) -> OutputErrorResult:
         t_start = time.perf_counter()
         est = self.est
-        z = np.zeros(self.nz)
         lower = np.full(self.nz, -np.inf)
         upper = np.full(self.nz, np.inf)
         lower[:self.pa] = self.unk.lower - self.unk.base
         upper[:self.pa] = self.unk.upper - self.unk.base
+        z = np.zeros(self.nz)
+        if start_z is not None:
+            start_z = np.asarray(start_z, float)
+            if start_z.shape != (self.nz,) or not np.all(np.isfinite(start_z)):
+                raise EstimationError(f"start: expected {self.nz} finite unknowns ({self.pa} aero, then nuisance), "
+                                      f"got shape {start_z.shape}")
+            z = np.clip(start_z, lower, upper)
         raw0 = self.raw_at(z, "start")
         if raw0 is None:
             return self._result(z, None, None, False, "diverged_at_start",

@@ -57,7 +57,7 @@ def run(ws: Workspace, engine: Engine, options: OutputErrorStageOptions) -> Stag
 
     def body(run_id: str) -> dict[str, Any]:
         ee = ws.stored_model(ee_name)
-        est = OutputErrorEstimator(list(options.estimate), list(options.outputs), solver=options.solver)
+        est = OutputErrorEstimator(list(options.estimate), list(options.outputs), **options.estimator_options())
         items = [(i, ws.revision(i, RECONSTRUCTED).rev) for i in ids]
         results = ws.map(engine, output_error_stored, items, ids, "output error",
                          (ws.db_path, run_id, engine.share(ee), ws.on_workers(engine, "aircraft", ws.aircraft), est,

@@ -1,0 +1,833 @@
+"""Filter error on aerofit's nonlinear 6-DOF simulation: turbulence as process noise.
+
+Output error simulates each maneuver from its start and fits the outputs; in turbulence the
+gusts move the aircraft, the simulation without them drifts off the record, and the parameters
+absorb what the gusts did.  Filter error (Maine & Iliff 1981; Jategaonkar, *Flight Vehicle
+System Identification*, 2nd ed., ch. 5; FVSysID's ``ml_fem``) runs a Kalman filter on the
+simulation instead: at every sample k the simulated output ỹ(k) of the predicted state x̃(k)
+is compared with the measurement, and the state is corrected by the gain times the innovation
+ε(k) = z(k) − ỹ(k) − b before the next step is integrated::
+
+    x̂(k) = x̃(k) + K ε(k)            x̃(k+1) = ∫ f(x, u, θ) dt from x̂(k)
+
+The parameters are those that make the innovations smallest (maximum likelihood on them: they
+are white for a correct model, unlike output error's residuals in turbulence).
+
+Filter states and process noise
+    The corrected states are the physical ones (V α β φ θ ψ p q r h, the state override's
+    quantities: :mod:`aerofit.sim._filter`), those the fitted outputs see, less any measured or
+    held, and the gust states ``u_g v_g w_g`` of the process noise: body-axis gust velocities,
+    first-order Gauss–Markov with time constant τ = L/V (``gust_scale_length`` L, the
+    maneuver's initial airspeed V), which drive the simulation through its gust inputs
+    exactly as turbulence does.  Their intensities σ [m/s] are the process-noise parameters;
+    the state process noise of the book (white noise on α, q, ... , intensity per √s) is also
+    available, but without the gust's memory it leaves colored innovations and biased
+    estimates where the gusts are correlated over the short-period time scale.
+
+The gain
+    A steady-state gain per maneuver, as in the book for nonlinear systems: the simulation is
+    linearized numerically at the maneuver's start (one batched simulator step with every
+    filter state perturbed both ways: the transition matrix Φ of one sample and the output
+    matrix C), the a priori covariance P solves the discrete Riccati equation with the
+    process noise Q of one sample and the measurement-noise covariance R_m (SciPy's DARE; the
+    recursion to its fixed point where the DARE has no stabilizing solution), and
+    ``K = P Cᵀ (C P Cᵀ + R_m)⁻¹``.  The measurement-noise covariance is parameterized
+    directly, so ``diag(K C) ≤ 1`` holds by construction (R_m > 0), and the innovation
+    covariance is ``R = C P Cᵀ + R_m``.  The gain is computed again at every pass from the
+    current parameters; inside one pass it is held (its sensitivity to the aerodynamic
+    parameters is left out of theirs, the book's simplification).
+
+The estimation, by passes (the book's two-step relaxation, with the measurement noise direct)
+    1. noise step, parameters held: the process-noise intensities minimize the negative
+       log-likelihood ½ Σ εᵀR⁻¹ε + ½ N ln det R of the innovations (L-BFGS-B on their
+       logarithms, the gradient by central differences through the filter, all perturbations
+       in one batched run), then R_m = diag(R̂ − C P Cᵀ) from the innovations' covariance R̂
+       (floored at 1 % of R̂), repeated twice;
+    2. parameter step, gain held: the output-error machinery on the filter's predictions
+       (:class:`~aerofit.estimate.output_error.estimator.OutputErrorEstimator`, its solver,
+       its R relaxation, its batched sensitivities, started from the last pass's estimate);
+    until the intensities change by less than 1 % and the parameters by less than 0.05 of
+    their standard errors.  With zero process noise the gain vanishes and the fit is output
+    error's exactly.
+
+Standard errors: the parameters' from the information matrix of the innovations at the final
+gain (the output-error covariance on them), the intensities' from the curvature of the
+likelihood in their logarithm.  Output biases are the innovations' biases (they enter the
+filter's corrections, so the filter applies them itself).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+from scipy.linalg import LinAlgError, solve_discrete_are
+
+from ...errors import EstimationError, suggest
+from ..output_error.problem import ANGLE_OUTPUTS, SimBatch
+
+log = logging.getLogger(__name__)
+
+__all__ = ["GUST_STATES", "PHYSICAL_STATES", "PROCESS_NOISE_NAMES", "FilterErrorSimProblem", "default_process_noise",
+           "fit_filter_error_6dof"]
+
+#: Physical filter states (the state override's quantities, same order).
+PHYSICAL_STATES = ("V", "alpha", "beta", "phi", "theta", "psi", "p", "q", "r", "h")
+#: Gust states: body-axis gust velocities [m/s], first-order Gauss–Markov.
+GUST_STATES = ("u_g", "v_g", "w_g")
+#: Names accepted as process noise: the gust states (intensity σ [m/s]) and the physical
+#: states (white noise, intensity per √s in the state's SI unit).
+PROCESS_NOISE_NAMES = GUST_STATES + PHYSICAL_STATES
+
+#: MIL-F-8785C / MIL-HDBK-1797 scale length above 2000 ft (the simulator's Dryden model).
+DEFAULT_GUST_SCALE_LENGTH = 533.4  # [m] (1750 ft)
+DEFAULT_GUST_SIGMA = 0.5  # [m/s] start of a gust intensity (light turbulence)
+
+_LON_OUT = {"V", "alpha", "q", "theta", "az", "ax", "alpha_vane", "qbar", "mach", "h", "pitch"}
+_LAT_OUT = {"beta", "p", "r", "phi", "psi", "ay", "beta_vane"}
+# the physical states each output sees directly (the linearization gives the rest of C); a
+# state the outputs cannot see is left out of the filter (its covariance has no steady state)
+_STEP_GUST2 = 0.05  # the internal state of a second-order gust [m/s]
+_STEP = {"V": 0.1, "alpha": 1e-3, "beta": 1e-3, "phi": 1e-3, "theta": 1e-3, "psi": 1e-3, "p": 1e-3, "q": 1e-3,
+         "r": 1e-3, "h": 1.0, "u_g": 0.05, "v_g": 0.05, "w_g": 0.05}
+_BIAS_SCALE = 1e-3
+
+
+def default_process_noise(outputs: Sequence[str]) -> tuple[str, ...]:
+    """The gust states the fitted outputs call for: ``w_g`` for longitudinal outputs, ``v_g``
+    for lateral ones, ``u_g`` as well where the airspeed is an output."""
+    out = set(outputs)
+    names = []
+    if "V" in out:
+        names.append("u_g")
+    if out & _LAT_OUT:
+        names.append("v_g")
+    if out & _LON_OUT:
+        names.append("w_g")
+    return tuple(names)
+
+
+def _filter_states(outputs: Sequence[str], overridden: Sequence[str], process_noise: Sequence[str]) -> tuple[str, ...]:
+    """Physical states the filter corrects (per the axes of the outputs, less the overridden ones)
+    then the gust states of the process noise."""
+    out = set(outputs)
+    phys: set[str] = set()
+    if out & _LON_OUT:
+        phys |= {"V", "alpha", "q", "theta"}
+    if out & _LAT_OUT:
+        phys |= {"beta", "p", "r", "phi"}
+    if "psi" in out:
+        phys.add("psi")
+    if "h" in out:
+        phys.add("h")
+    phys |= {s for s in process_noise if s in PHYSICAL_STATES}
+    phys -= set(overridden)
+    return tuple(s for s in PHYSICAL_STATES if s in phys) + tuple(s for s in GUST_STATES if s in process_noise)
+
+
+#: Gust-state models: ``"dryden"`` (the MIL-F-8785C forms: u first order, v and w second order
+#: with the zero at 1/(√3 τ)), ``"first-order"`` (every component first order, Gauss–Markov).
+GUST_MODELS = ("dryden", "first-order")
+
+
+def _gust_order(model: str, component: int) -> int:
+    return 2 if model == "dryden" and component > 0 else 1
+
+
+@dataclass(frozen=True)
+class GustSystem:
+    """The gust states of one maneuver: transition Φ over a sample, the map C to the body-axis
+    gust velocity (3 × n), and per gust component its states and the Q of one sample for unit
+    intensity (σ = 1 m/s)."""
+
+    Phi: np.ndarray
+    C: np.ndarray
+    blocks: dict[int, tuple[slice, np.ndarray]]
+
+
+def _gust_system(components: Sequence[int], orders: Sequence[int], tau: float, dt: float) -> GustSystem:
+    """Exact discretization of the gust shaping filters, unit-variance gust velocity.
+
+    First order ``1/(1 + τ s)``: x' = −x/τ + w.  Second order ``(1 + √3 τ s)/(1 + τ s)²``
+    (Dryden's lateral and vertical forms): x₁' = −2x₁/τ + x₂ + (√3/τ) w, x₂' = −x₁/τ² + w/τ²,
+    the gust velocity x₁.  The white-noise intensity makes the stationary variance of x₁ one;
+    the stationary covariance Pₛ then gives the Q of one sample, Pₛ − Φ Pₛ Φᵀ."""
+    from scipy.linalg import expm, solve_continuous_lyapunov
+
+    n = int(sum(orders))
+    Phi = np.zeros((n, n))
+    C = np.zeros((3, n))
+    blocks: dict[int, tuple[slice, np.ndarray]] = {}
+    o = 0
+    for c, k in zip(components, orders, strict=True):
+        if k == 1:
+            A = np.array([[-1.0 / tau]])
+            B = np.array([[1.0]])
+        else:
+            A = np.array([[-2.0 / tau, 1.0], [-1.0 / tau ** 2, 0.0]])
+            B = np.array([[math.sqrt(3.0) / tau], [1.0 / tau ** 2]])
+        Ps = solve_continuous_lyapunov(A, -B @ B.T)
+        Ps = Ps / Ps[0, 0]
+        F = expm(A * dt)
+        sl = slice(o, o + k)
+        Phi[sl, sl] = F
+        C[c, o] = 1.0
+        Qu = Ps - F @ Ps @ F.T
+        blocks[c] = (sl, 0.5 * (Qu + Qu.T))
+        o += k
+    return GustSystem(Phi, C, blocks)
+
+
+@dataclass(frozen=True)
+class ManeuverFilter:
+    """The steady-state filter of one maneuver: states, Φ, C at the start, Q, R_m, P, K."""
+
+    states: tuple[str, ...]
+    Phi: np.ndarray
+    C: np.ndarray
+    Q: np.ndarray
+    R_m: np.ndarray  # (ny,) measurement-noise variances
+    P: np.ndarray
+    K: np.ndarray  # (n_states, ny)
+    method: str  # "dare" or "recursion" or "none"
+
+    @property
+    def R(self) -> np.ndarray:
+        """Innovation covariance C P Cᵀ + R_m."""
+        return self.C @ self.P @ self.C.T + np.diag(self.R_m)
+
+    @property
+    def KC(self) -> np.ndarray:
+        return np.einsum("ij,ji->i", self.K, self.C)
+
+
+def steady_gain(Phi: np.ndarray, C: np.ndarray, Q: np.ndarray, R_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
+    """(P, K, how): the a priori covariance of the steady-state filter and its gain.
+
+    P solves ``P = Φ P Φᵀ − Φ P Cᵀ (C P Cᵀ + R_m)⁻¹ C P Φᵀ + Q`` by the structure-preserving
+    doubling algorithm (Chu, Fan & Lin 2005; quadratic convergence, a few small products per
+    step; ``how = "doubling"``); where it does not converge (modes the outputs cannot see and
+    the noise does not drive, on or outside the unit circle), by SciPy's DARE, else by the
+    Riccati recursion run to its fixed point."""
+    nx = Phi.shape[0]
+    Rm = np.diag(R_m)
+    if not np.any(Q):
+        return np.zeros((nx, nx)), np.zeros((nx, C.shape[0])), "none"
+    P = _doubling(Phi, C, Q, np.asarray(R_m, float))
+    how = "doubling"
+    if P is None:
+        how = "dare"
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                P = solve_discrete_are(Phi.T, C.T, Q, Rm)
+            if not np.all(np.isfinite(P)):
+                P = None
+        except (LinAlgError, ValueError):
+            P = None
+    if P is None:
+        how = "recursion"
+        P = Q.copy()
+        for _ in range(5000):
+            S = C @ P @ C.T + Rm
+            Kp = P @ C.T @ np.linalg.inv(S)
+            Pn = Phi @ (P - Kp @ C @ P) @ Phi.T + Q
+            Pn = 0.5 * (Pn + Pn.T)
+            if np.max(np.abs(Pn - P)) <= 1e-12 * (1.0 + np.max(np.abs(P))):
+                P = Pn
+                break
+            P = Pn
+        if not np.all(np.isfinite(P)):
+            raise EstimationError("the filter's Riccati recursion diverged (the linearized model has unstable "
+                                  "modes the outputs do not see)")
+    P = 0.5 * (P + P.T)
+    K = P @ C.T @ np.linalg.inv(C @ P @ C.T + Rm)
+    return P, K, how
+
+
+def _doubling(Phi: np.ndarray, C: np.ndarray, Q: np.ndarray, R_m: np.ndarray, tol: float = 1e-12,
+              max_iter: int = 60) -> np.ndarray | None:
+    """The filter's DARE by structure-preserving doubling; None where it does not converge."""
+    A = Phi.T.copy()
+    G = C.T @ (C / R_m[:, None])
+    H = Q.copy()
+    eye = np.eye(Phi.shape[0])
+    for _ in range(max_iter):
+        W = eye + G @ H
+        try:
+            WiA = np.linalg.solve(W, A)
+            WiG = np.linalg.solve(W, G)
+        except LinAlgError:
+            return None
+        H_new = H + A.T @ H @ WiA
+        G = G + A @ WiG @ A.T
+        A = A @ WiA
+        if not np.all(np.isfinite(H_new)):
+            return None
+        if np.max(np.abs(H_new - H)) <= tol * (1.0 + np.max(np.abs(H_new))):
+            return 0.5 * (H_new + H_new.T)
+        H = H_new
+    return None
+
+
+class FilterErrorSimProblem:
+    """A :class:`~aerofit.estimate.output_error.problem.SimulationProblem` whose ``simulate``
+    returns the Kalman filter's predicted outputs ỹ (module docstring) on an
+    :class:`~aerofit.estimate.output_error._sim.AerofitSimProblem`.
+
+    Output biases are initial-state-like nuisance parameters here (``bias_<output>`` in
+    :attr:`initial_state_names`): the filter subtracts them from the measurements before it
+    forms the innovations, and adds them to the outputs it returns.
+    """
+
+    def __init__(self, inner: Any, outputs: Sequence[str], process_noise: Sequence[str], *,
+                 output_biases: Sequence[str] = (), gust_scale_length: float = DEFAULT_GUST_SCALE_LENGTH,
+                 gust_model: str = "dryden") -> None:
+        from ...sim import OUTPUT_NAMES
+
+        self.inner = inner
+        if tuple(outputs) != tuple(inner.output_names):
+            raise EstimationError(f"filter error: outputs {tuple(outputs)} differ from the simulation's "
+                                  f"{tuple(inner.output_names)}")
+        for s in process_noise:
+            if s not in PROCESS_NOISE_NAMES:
+                raise EstimationError(f"process_noise: {s!r} is not a filter state{suggest(s, PROCESS_NOISE_NAMES)}; "
+                                      f"choose from {PROCESS_NOISE_NAMES}")
+        overridden = (*inner.measured_states, *inner.hold_states)
+        bad = [s for s in process_noise if s in overridden]
+        if bad:
+            raise EstimationError(f"process_noise: states {bad} are measured or held, the filter cannot correct them")
+        if not (gust_scale_length > 0 and math.isfinite(gust_scale_length)):
+            raise EstimationError(f"gust_scale_length must be a positive length [m], got {gust_scale_length!r}")
+        if gust_model not in GUST_MODELS:
+            raise EstimationError(f"gust_model must be one of {GUST_MODELS}, got {gust_model!r}")
+        self.gust_model = gust_model
+        self.output_names = tuple(outputs)
+        self.maneuver_ids = inner.maneuver_ids
+        self.parameter_names = inner.parameter_names
+        self.process_noise = tuple(process_noise)
+        base = _filter_states(outputs, overridden, process_noise)
+        self._gust_comps = [GUST_STATES.index(g) for g in base if g in GUST_STATES]
+        self._gust_order = [_gust_order(gust_model, c) for c in self._gust_comps]
+        # the gust states: per component its velocity, then (second order) an internal state
+        gust_names = [n for c, k in zip(self._gust_comps, self._gust_order, strict=True)
+                      for n in (GUST_STATES[c], f"{GUST_STATES[c]}.2")[:k]]
+        self.states = tuple(x for x in base if x in PHYSICAL_STATES) + tuple(gust_names)
+        self.bias_outputs = tuple(output_biases)
+        self.initial_state_names = tuple(inner.initial_state_names) + tuple(f"bias_{o}" for o in self.bias_outputs)
+        self.gust_scale_length = float(gust_scale_length)
+        self._oi = np.array([OUTPUT_NAMES.index(o) for o in self.output_names], dtype=np.int64)
+        self._wrap = np.array([o in ANGLE_OUTPUTS for o in self.output_names])
+        self._phys = [PHYSICAL_STATES.index(s) for s in self.states if s in PHYSICAL_STATES]
+        self._n_phys = len(self._phys)
+        mask = np.zeros(len(PHYSICAL_STATES), dtype=np.bool_)
+        mask[self._phys] = True
+        self._mask = mask
+        self._b_out = np.array([self.output_names.index(o) for o in self.bias_outputs], dtype=np.int64)
+        ni = len(inner.initial_state_names)
+        self._n_inner_x0 = ni
+        self.gains: list[np.ndarray | None] = [None] * len(self.maneuver_ids)  # (n_states, ny) per maneuver
+        self.gust_systems = []
+        for m in range(len(self.maneuver_ids)):
+            inp = inner._inputs[m]
+            V0 = float(inp.initial.V) if inp.initial is not None else float(np.nanmean(inner._hists[m]["V"]))
+            self.gust_systems.append(_gust_system(self._gust_comps, self._gust_order, self.gust_scale_length / V0,
+                                                  float(inp.dt)))
+        self.n_filter_runs = 0
+
+    # ---- the SimulationProblem interface ------------------------------------------------------
+    @property
+    def theta0(self) -> np.ndarray:
+        return np.asarray(self.inner.theta0, float)
+
+    def time(self, m: int) -> np.ndarray:
+        return self.inner.time(m)
+
+    def measured(self, m: int) -> np.ndarray:
+        return self.inner.measured(m)
+
+    def mach(self, m: int) -> float:
+        return float(self.inner.mach(m))
+
+    def initial_state_scale(self) -> np.ndarray:
+        return np.concatenate([np.asarray(self.inner.initial_state_scale(), float),
+                               np.full(len(self.bias_outputs), _BIAS_SCALE)])
+
+    def simulate(self, thetas: np.ndarray, which: np.ndarray, x0_offsets: np.ndarray | None = None) -> SimBatch:
+        return self.run(thetas, which, x0_offsets)[0]
+
+    # ---- the filter ---------------------------------------------------------------------------
+    def _split_x0(self, x0_offsets: np.ndarray | None, k: int) -> tuple[np.ndarray | None, np.ndarray]:
+        if x0_offsets is None:
+            return None, np.zeros((k, len(self.bias_outputs)))
+        x0 = np.asarray(x0_offsets, float)
+        return x0[:, :self._n_inner_x0], x0[:, self._n_inner_x0:]
+
+    def run(self, thetas: np.ndarray, which: np.ndarray, x0_offsets: np.ndarray | None = None,
+            gains: Sequence[np.ndarray | None] | None = None) -> tuple[SimBatch, np.ndarray]:
+        """Filter *k* trajectories (as :meth:`simulate`); *gains* per trajectory (default: each
+        maneuver's :attr:`gains`).  Returns the batch of predicted outputs (biases added) and
+        the innovations (k, n_max, ny), zero where a sample is missing or past the end."""
+        from ...sim._filter import filter_advance, filter_sample
+        from ...sim._integrate import call_kernel, run_batch_serial
+        from ...sim._layout import N_OUT, N_STATE, REASONS
+
+        thetas = np.atleast_2d(np.asarray(thetas, float))
+        which = np.asarray(which, dtype=np.int64)
+        k = len(which)
+        x0_inner, bias = self._split_x0(x0_offsets, k)
+        setup = self.inner.batch_setup(thetas, which, x0_inner)
+        n_max = max(inp.n for inp in self.inner._inputs)
+        ny = len(self.output_names)
+        outputs = np.full((k, n_max, ny), np.nan)
+        innov = np.zeros((k, n_max, ny))
+        self.n_filter_runs += 1
+        if not setup.run.size:
+            return SimBatch(outputs, setup.diverged, tuple(setup.reasons), setup.fail_time), innov
+        run = setup.run
+        R = run.size
+        man = which[run]
+        ns = len(self.states)
+        Kb = np.zeros((R, ns, ny))
+        for j, b in enumerate(run):
+            g = gains[b] if gains is not None else self.gains[int(which[b])]
+            if g is not None:
+                Kb[j] = g
+        if not np.any(Kb):  # no gain: the filter is the simulation
+            return self._unfiltered(thetas, which, x0_inner, bias)
+        a = self.inner.kernel_arrays(setup)
+        n_r = np.array([self.inner._inputs[m].n for m in man], dtype=np.int64)
+        Z = np.full((R, n_max, ny), np.nan)
+        for j, m in enumerate(man):
+            z = np.asarray(self.inner.measured(int(m)), float)
+            Z[j, :z.shape[0]] = z
+        if self.bias_outputs:
+            Z[:, :, self._b_out] -= bias[run][:, None, :]
+        X = a.X0.copy()
+        Phig = np.ascontiguousarray(np.stack([self.gust_systems[int(m)].Phi for m in man]))
+        Cg = np.ascontiguousarray(np.stack([self.gust_systems[int(m)].C for m in man]))
+        Gs = np.zeros((R, Phig.shape[1]))  # the gust model's states
+        Ur = np.ascontiguousarray(a.U[a.which])
+        OVr = np.ascontiguousarray(a.OV[a.which] if a.OV.shape[1] == n_max else
+                                   np.repeat(a.OV[a.which][:, -1:], n_max, axis=1))
+        U2 = np.empty((R, 2, a.U.shape[2]))
+        OV2 = np.empty((R, 2, a.OV.shape[2]))
+        two = np.full(R, 2, dtype=np.int64)
+        dts = np.ascontiguousarray(a.dt[a.which])
+        ident = np.arange(R, dtype=np.int64)
+        states = np.empty((R, 2, N_STATE))
+        outs = np.empty((R, 2, N_OUT))
+        status = np.zeros(R, dtype=np.int64)
+        fail_k = np.zeros(R, dtype=np.int64)
+        deriv = np.empty((R, 0))
+        alive = np.ones(R, dtype=np.bool_)
+        failed_at = np.full(R, -1, dtype=np.int64)
+        fail_reason = np.zeros(R, dtype=np.int64)
+        ys = np.full((R, n_max, ny), np.nan)
+        eps_all = np.zeros((R, n_max, ny))
+        phys_idx = np.array(self._phys, dtype=np.int64)
+        kk = 0
+
+        def step() -> None:
+            run_batch_serial(X, U2, OV2, a.mask, two, dts, ident, a.substeps, a.thetas, a.active, a.ca, a.ac, *a.thrust,
+                             states, outs, status, fail_k, deriv)
+            if status.any():
+                bad = (status != 0) & alive
+                failed_at[bad] = kk + fail_k[bad]
+                fail_reason[bad] = status[bad]
+                alive[bad] = False
+
+        # the prediction at sample 0 is the start state's output; the first call through
+        # call_kernel (which may compile), the others directly: numba's check for a compiled
+        # signature costs several times a short batch step
+        U2[:, 0] = Ur[:, 0]
+        U2[:, 1] = Ur[:, min(1, n_max - 1)]
+        OV2[:, 0] = OVr[:, 0]
+        OV2[:, 1] = OVr[:, min(1, n_max - 1)]
+        call_kernel(run_batch_serial, X, U2, OV2, a.mask, two, dts, ident, a.substeps, a.thetas, a.active, a.ca, a.ac,
+                    *a.thrust, states, outs, status, fail_k, deriv)
+        bad0 = status != 0
+        failed_at[bad0] = 0
+        fail_reason[bad0] = status[bad0]
+        alive[bad0] = False
+        ypred = np.ascontiguousarray(outs[:, 0])
+        live = np.empty(R, dtype=np.bool_)
+        Kf = np.ascontiguousarray(Kb)
+        for kk in range(n_max):
+            np.logical_and(alive, kk < n_r, out=live)
+            filter_sample(kk, ypred, self._oi, Z, Kf, self._wrap, live, phys_idx, Gs, Phig, Cg, Ur, OVr, U2, OV2, X,
+                          self._mask, ys, eps_all)
+            if kk == n_max - 1:
+                break
+            step()
+            filter_advance(X, states, outs, ypred, Gs, Phig, alive)
+        for j, b in enumerate(run):
+            n = int(n_r[j])
+            y = ys[j, :n].copy()
+            if self.bias_outputs:
+                y[:, self._b_out] += bias[b]
+            outputs[b, :n] = y
+            innov[b, :n] = eps_all[j, :n]
+            if failed_at[j] >= 0 and failed_at[j] < n:
+                setup.diverged[b] = True
+                setup.reasons[b] = REASONS[int(fail_reason[j])]
+                setup.fail_time[b] = float(failed_at[j]) * float(a.dt[a.which[j]])
+                outputs[b, failed_at[j]:] = np.nan
+        return SimBatch(outputs, setup.diverged, tuple(setup.reasons), setup.fail_time), innov
+
+    def _unfiltered(self, thetas: np.ndarray, which: np.ndarray, x0_inner: np.ndarray | None,
+                    bias: np.ndarray) -> tuple[SimBatch, np.ndarray]:
+        """Zero gain: the output-error simulation, its residuals as the innovations."""
+        batch = self.inner.simulate(thetas, which, x0_inner)
+        out = np.array(batch.outputs)
+        innov = np.zeros_like(out)
+        for b, m in enumerate(which):
+            z = np.asarray(self.inner.measured(int(m)), float)
+            n = z.shape[0]
+            if self.bias_outputs:
+                out[b][:, self._b_out] += bias[b]
+            e = z - out[b, :n]
+            if self._wrap.any():
+                e[:, self._wrap] = (e[:, self._wrap] + math.pi) % (2 * math.pi) - math.pi
+            innov[b, :n] = np.where(np.isfinite(e), e, 0.0)
+        return SimBatch(out, batch.diverged, batch.reasons, batch.fail_time), innov
+
+    def linearize(self, theta: np.ndarray, m: int, x0_offsets: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(Φ, C) of the filter states at the start of maneuver *m*: one batched simulator step
+        of the start state with each filter state perturbed both ways (central differences)."""
+        from ...sim._filter import correct_batch, physical_batch
+        from ...sim._integrate import call_kernel, run_batch_serial
+        from ...sim._layout import I_GUST, N_OUT, N_STATE
+
+        ns = len(self.states)
+        B = 2 * ns
+        th = np.repeat(np.asarray(theta, float)[None, :], B, axis=0)
+        x0 = None if x0_offsets is None else np.repeat(np.asarray(x0_offsets, float)[None, :self._n_inner_x0], B, axis=0)
+        setup = self.inner.batch_setup(th, np.full(B, m, dtype=np.int64), x0)
+        if setup.run.size != B:
+            raise EstimationError(f"maneuver {self.maneuver_ids[m]!r}: the trim for the filter's linearization "
+                                  f"failed: {setup.reasons[0]}")
+        a = self.inner.kernel_arrays(setup)
+        X = a.X0.copy()
+        U2 = np.ascontiguousarray(a.U[a.which, :2])
+        # the states are measured against the unperturbed gust: a gust perturbation moves the air,
+        # not the aircraft (the coordinates in which the filter corrects, see filter_sample)
+        U_ref = np.ascontiguousarray(a.U[a.which, 1])
+        OV2 = np.ascontiguousarray(a.OV[a.which, :2]) if a.OV.shape[1] >= 2 else np.repeat(a.OV[a.which], 2, axis=1)
+        D = np.zeros((B, len(PHYSICAL_STATES)))
+        h = np.array([_STEP.get(s, _STEP_GUST2) for s in self.states])
+        gs = self.gust_systems[m]
+        for i, s in enumerate(self.states):
+            for sg, row in ((1.0, 2 * i), (-1.0, 2 * i + 1)):
+                if i < self._n_phys:
+                    D[row, PHYSICAL_STATES.index(s)] = sg * h[i]
+                else:  # a gust state: the gust velocity it makes now and one step on
+                    gi = i - self._n_phys
+                    U2[row, 0, I_GUST:I_GUST + 3] += sg * h[i] * gs.C[:, gi]
+                    U2[row, 1, I_GUST:I_GUST + 3] += sg * h[i] * (gs.C @ gs.Phi[:, gi])
+        correct_batch(X, np.ascontiguousarray(U2[:, 0]), D, self._mask)
+        states = np.empty((B, 2, N_STATE))
+        outs = np.empty((B, 2, N_OUT))
+        status = np.zeros(B, dtype=np.int64)
+        call_kernel(run_batch_serial, X, U2, OV2, a.mask, np.full(B, 2, dtype=np.int64),
+                    np.ascontiguousarray(a.dt[a.which]), np.arange(B, dtype=np.int64), a.substeps, a.thetas, a.active,
+                    a.ca, a.ac, *a.thrust, states, outs, status, status.copy(), np.empty((B, 0)))
+        if np.any(status != 0):
+            raise EstimationError(f"maneuver {self.maneuver_ids[m]!r}: the filter's linearization step diverged")
+        phys1 = np.empty((B, len(PHYSICAL_STATES)))
+        physical_batch(np.ascontiguousarray(states[:, 1]), U_ref, phys1)
+        Phi = np.zeros((ns, ns))
+        C = np.zeros((len(self.output_names), ns))
+        for i in range(ns):
+            dphys = phys1[2 * i, self._phys] - phys1[2 * i + 1, self._phys]
+            for j, s in enumerate(self.states[:self._n_phys]):
+                if s in ("phi", "psi"):
+                    dphys[j] = (dphys[j] + math.pi) % (2 * math.pi) - math.pi
+            Phi[:self._n_phys, i] = dphys / (2 * h[i])
+            dy = outs[2 * i, 0, self._oi] - outs[2 * i + 1, 0, self._oi]
+            dy[self._wrap] = (dy[self._wrap] + math.pi) % (2 * math.pi) - math.pi
+            C[:, i] = dy / (2 * h[i])
+        Phi[self._n_phys:, self._n_phys:] = gs.Phi
+        return Phi, C
+
+    def process_noise_q(self, m: int, intensities: Mapping[str, float]) -> np.ndarray:
+        """Q of one sample of maneuver *m* for the intensities (σ [m/s] of the gust states, per √s
+        of the physical states)."""
+        ns = len(self.states)
+        Q = np.zeros((ns, ns))
+        dt = float(self.inner._inputs[m].dt)
+        for i, s in enumerate(self.states[:self._n_phys]):
+            f = float(intensities.get(s, 0.0))
+            Q[i, i] = f * f * dt
+        gs = self.gust_systems[m]
+        for c, (sl, Qu) in gs.blocks.items():
+            f = float(intensities.get(GUST_STATES[c], 0.0))
+            Q[self._n_phys + sl.start:self._n_phys + sl.stop, self._n_phys + sl.start:self._n_phys + sl.stop] = f * f * Qu
+        return Q
+
+
+# ------------------------------------------------------------------------------------------------
+def fit_filter_error_6dof(est: Any, model: Any, maneuvers: Sequence[Any], aircraft: Any,
+                          sim_options: Mapping[str, Any]) -> Any:
+    """Fit by filter error (module docstring) with the settings of the output-error estimator
+    *est* (its ``process_noise``, ``gust_scale_length``, ``filter_passes``); returns an
+    :class:`~aerofit.estimate.output_error.estimator.OutputErrorResult` whose ``filter_error``
+    holds the noise model and the filter."""
+    from ..output_error._sim import AerofitSimProblem
+
+    t_start = time.perf_counter()
+    model2 = est.prepare_model(model)
+    inner = AerofitSimProblem(model2, maneuvers, aircraft, outputs=est.outputs, **sim_options)
+    pn = tuple(est.process_noise) if est.process_noise is not None else default_process_noise(est.outputs)
+    prob = FilterErrorSimProblem(inner, est.outputs, pn, output_biases=est.output_biases,
+                                 gust_scale_length=est.gust_scale_length, gust_model=est.gust_model)
+    fixed_zero = all(float(v) == 0.0 for v in (est.process_noise_start or {}).values()) and bool(est.process_noise_start)
+    inner_est = replace_estimator(est, prob)
+    M = len(prob.maneuver_ids)
+    ny = len(est.outputs)
+    sig = {s: float((est.process_noise_start or {}).get(s, DEFAULT_GUST_SIGMA if s in GUST_STATES else 1e-3))
+           for s in pn}
+    theta = prob.theta0
+    res = None
+    z = None
+    passes: list[dict[str, Any]] = []
+    filters: list[ManeuverFilter] = []
+    # measurement noise start: the output-error residual at the start values
+    batch, innov = prob.run(np.repeat(theta[None, :], M, axis=0), np.arange(M))
+    if np.any(batch.diverged):
+        raise EstimationError("filter error: the simulation diverged at the start values: "
+                              + "; ".join(r for r in batch.reasons if r))
+    R_m = _innovation_var(innov, prob, M)
+    sig_std = {s: math.nan for s in pn}
+    message = ""
+    converged = False
+    for it in range(max(int(est.filter_passes), 1)):
+        x0 = _x0_of(res, prob, M) if res is not None else None
+        lin = [prob.linearize(theta, m, None if x0 is None else x0[m]) for m in range(M)]
+        if pn and not fixed_zero:
+            sig, sig_std, R_m = _noise_step(prob, lin, theta, x0, sig, R_m, ny)
+        filters = _filters(prob, lin, sig, R_m)
+        prob.gains = [f.K for f in filters]
+        old = None if res is None else (np.asarray(res.increment, float).copy(), np.asarray(res.std, float).copy())
+        res = inner_est.fit_problem(prob, model2, start=z)
+        z = np.concatenate([np.asarray(res.increment, float), np.asarray(res.nuisance, float)])
+        theta = _theta_of(res, prob, model2)
+        passes.append({"pass": it, "process_noise": dict(sig), "cost": float(res.cost), "success": bool(res.success),
+                       "iterations": int(res.iterations)})
+        log.info("filter error pass %d: process noise %s, cost %.6g", it, sig, res.cost)
+        if not res.success:
+            message = f"the parameter step of pass {it} did not converge: {res.message}"
+            break
+        if not pn or fixed_zero:
+            converged = True
+            break
+        if old is not None:
+            prev = passes[-2]["process_noise"]
+            dsig = max(abs(sig[s] - prev[s]) / max(abs(prev[s]), 1e-12) for s in pn)
+            std = np.where(res.std > 0, res.std, np.inf)
+            dth = float(np.max(np.abs(res.increment - old[0]) / std)) if res.increment.size else 0.0
+            if dsig < 0.01 and dth < 0.05:
+                converged = True
+                break
+    assert res is not None
+    if not message:
+        message = (f"filter error converged in {len(passes)} pass(es)" if converged else
+                   f"filter error: the process noise still changed after {len(passes)} passes")
+    success = bool(res.success and converged)
+    fe = {
+        "process_noise": {s: {"value": float(sig[s]), "std": float(sig_std.get(s, math.nan)),
+                              "unit": "m/s" if s in GUST_STATES else "per sqrt(s)"} for s in pn},
+        "gust_scale_length_m": prob.gust_scale_length,
+        "gust_model": prob.gust_model,
+        "filter_states": list(prob.states),
+        "measurement_noise_std": {o: float(math.sqrt(R_m[j])) for j, o in enumerate(est.outputs)},
+        "maneuvers": {mid: {"innovation_std": {o: float(math.sqrt(max(f.R[j, j], 0.0))) for j, o in enumerate(est.outputs)},
+                            "KC": {s: float(v) for s, v in zip(f.states, f.KC, strict=True)},
+                            "gain": f.K.tolist(), "riccati": f.method}
+                      for mid, f in zip(prob.maneuver_ids, filters, strict=True)},
+        "passes": passes,
+        "converged": bool(converged),
+    }
+    nuis_names = tuple(_bias_name(n) for n in res.nuisance_names)
+    status = res.status if res.success else res.status
+    if res.success and not converged:
+        status = "filter_not_converged"
+    if not success:
+        warnings.warn(f"filter error did not converge [{status}]: {message}", RuntimeWarning, stacklevel=3)
+    out = replace(res, nuisance_names=nuis_names, success=success, status=status,
+                  message=f"{message}; {res.message}", filter_error=fe, elapsed=time.perf_counter() - t_start,
+                  settings=est.settings(),
+                  model=(res.model.with_theta(theta, name=f"{model2.name}+fe") if res.model is not None else None))
+    if inner.notes:
+        out = replace(out, message="; ".join([out.message, *inner.notes]))
+    return out
+
+
+def replace_estimator(est: Any, prob: FilterErrorSimProblem) -> Any:
+    """The output-error estimator of the parameter step: *est*'s settings, its output biases
+    moved into the filter problem (as ``bias_<output>`` initial states)."""
+    from ..output_error.estimator import OutputErrorEstimator
+
+    kw = dict(est.settings())
+    for k in ("method", "process_noise", "process_noise_start", "gust_scale_length", "gust_model", "filter_passes"):
+        kw.pop(k, None)
+    kw["initial_states"] = list(est.initial_states) + [f"bias_{o}" for o in prob.bias_outputs]
+    kw["output_biases"] = ()
+    kw["estimate"] = est.estimate
+    kw["colored_residuals"] = est.colored_residuals
+    kw["callback"] = est.callback
+    return OutputErrorEstimator(**kw)
+
+
+def _bias_name(n: str) -> str:
+    """``x0.bias_alpha@m`` (the filter problem's bias state) -> ``bias.alpha@m`` (output error's name)."""
+    return "bias." + n[len("x0.bias_"):] if n.startswith("x0.bias_") else n
+
+
+def _x0_of(res: Any, prob: FilterErrorSimProblem, M: int) -> np.ndarray | None:
+    """Per maneuver the full initial-state offsets (inner states and biases) of a result."""
+    names = prob.initial_state_names
+    out = np.zeros((M, len(names)))
+    for n, v in zip(res.nuisance_names, res.nuisance, strict=True):
+        if not n.startswith("x0."):
+            continue
+        s, mid = n[3:].rsplit("@", 1)
+        out[prob.maneuver_ids.index(mid), names.index(s)] = float(v)
+    return out
+
+
+def _theta_of(res: Any, prob: FilterErrorSimProblem, model2: Any) -> np.ndarray:
+    if res.model is not None:
+        return np.asarray(res.model.theta, float)
+    return prob.theta0
+
+
+def _innovation_var(innov: np.ndarray, prob: FilterErrorSimProblem, M: int) -> np.ndarray:
+    """Mean square of the innovations per output over all maneuvers (samples with data)."""
+    ss = np.zeros(innov.shape[2])
+    n = np.zeros(innov.shape[2])
+    for m in range(M):
+        z = np.asarray(prob.measured(m), float)
+        v = np.isfinite(z)
+        e = innov[m, :z.shape[0]]
+        ss += np.sum(np.where(v, e * e, 0.0), axis=0)
+        n += v.sum(axis=0)
+    return np.maximum(ss / np.maximum(n, 1), 1e-16)
+
+
+def _filters(prob: FilterErrorSimProblem, lin: Sequence[tuple[np.ndarray, np.ndarray]], sig: Mapping[str, float],
+             R_m: np.ndarray) -> list[ManeuverFilter]:
+    out = []
+    for m, (Phi, C) in enumerate(lin):
+        Q = prob.process_noise_q(m, sig)
+        P, K, how = steady_gain(Phi, C, Q, R_m)
+        out.append(ManeuverFilter(prob.states, Phi, C, Q, R_m.copy(), P, K, how))
+    return out
+
+
+def _noise_step(prob: FilterErrorSimProblem, lin: Sequence[tuple[np.ndarray, np.ndarray]], theta: np.ndarray,
+                x0: np.ndarray | None, sig: Mapping[str, float], R_m: np.ndarray,
+                ny: int) -> tuple[dict[str, float], dict[str, float], np.ndarray]:
+    """The process-noise intensities and the measurement-noise variances at fixed parameters
+    (module docstring): Fisher scoring in their logarithms on the negative log-likelihood of
+    the innovations.  The gradient and the information matrix
+    ``Σ_k ∂εᵀ/∂pᵢ R⁻¹ ∂ε/∂pⱼ + ½ N tr(R⁻¹ ∂R/∂pᵢ R⁻¹ ∂R/∂pⱼ)`` come from central differences
+    of the innovations and of their covariance R = C P Cᵀ + R_m, the nominal and every
+    perturbed filter in one batched run; a step that raises the cost is halved."""
+    pn = prob.process_noise
+    M = len(prob.maneuver_ids)
+    nf = len(pn)
+    hstep = 0.02
+    lo = np.concatenate([np.full(nf, math.log(1e-6)), np.log(np.maximum(R_m, 1e-30)) - 12.0])
+    hi = np.concatenate([np.full(nf, math.log(50.0)), np.log(np.maximum(R_m, 1e-30)) + 6.0])
+    x = np.concatenate([np.log(np.clip([sig[s] for s in pn], 1e-6, 50.0)), np.log(np.maximum(R_m, 1e-30))])
+    x = np.clip(x, lo, hi)
+    n = x.size
+    info = np.eye(n)
+    J_best = math.inf
+    step = np.zeros(n)
+    for _ in range(20):
+        pts = [x]
+        for i in range(n):
+            for sg in (1.0, -1.0):
+                q = x.copy()
+                q[i] += sg * hstep
+                pts.append(q)
+        J, eps, Rs, N = _likelihoods(prob, lin, theta, x0, np.array(pts), nf, M)
+        if not math.isfinite(J[0]) or J[0] > J_best + 1e-9 * abs(J_best):
+            if float(np.max(np.abs(step))) < 1e-4:
+                break
+            step = 0.5 * step  # the last step raised the cost: back off along it
+            x = np.clip(x - step, lo, hi)
+            continue
+        J_best = float(J[0])
+        g = np.array([(J[1 + 2 * i] - J[2 + 2 * i]) / (2 * hstep) for i in range(n)])
+        info = np.zeros((n, n))
+        for m in range(M):
+            Rinv = np.linalg.inv(Rs[0][m])
+            de = [(eps[1 + 2 * i][m] - eps[2 + 2 * i][m]) / (2 * hstep) for i in range(n)]
+            dR = [Rinv @ (Rs[1 + 2 * i][m] - Rs[2 + 2 * i][m]) / (2 * hstep) for i in range(n)]
+            for i in range(n):
+                for j in range(i, n):
+                    v = float(np.einsum("ka,ab,kb->", de[i], Rinv, de[j])) + 0.5 * N[m] * float(np.trace(dR[i] @ dR[j]))
+                    info[i, j] = info[j, i] = info[i, j] + v
+        try:
+            step = -np.linalg.solve(info + 1e-9 * np.diag(np.diag(info) + 1e-12), g)
+        except LinAlgError:
+            step = -g / np.maximum(np.diag(info), 1e-12)
+        step = np.clip(np.where(np.isfinite(step), step, 0.0), -1.0, 1.0)
+        x_new = np.clip(x + step, lo, hi)
+        step = x_new - x
+        x = x_new
+        if float(np.max(np.abs(step))) < 2e-3:
+            break
+    sig_new = {s: float(math.exp(v)) for s, v in zip(pn, x[:nf], strict=True)}
+    try:
+        cov = np.linalg.inv(info)
+        sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+    except LinAlgError:
+        sd = np.full(n, math.nan)
+    sig_std = {s: float(math.exp(v) * e) for s, v, e in zip(pn, x[:nf], sd[:nf], strict=True)}
+    return sig_new, sig_std, np.exp(x[nf:])
+
+
+def _likelihoods(prob: FilterErrorSimProblem, lin: Sequence[tuple[np.ndarray, np.ndarray]], theta: np.ndarray,
+                 x0: np.ndarray | None, points: np.ndarray, nf: int,
+                 M: int) -> tuple[np.ndarray, list[list[np.ndarray]], list[list[np.ndarray]], list[int]]:
+    """At each row of log noise parameters (intensities, then measurement-noise variances): the
+    negative log-likelihood of the innovations, the innovations and their covariance per
+    maneuver; one batched filter run.  Also the samples per maneuver."""
+    pn = prob.process_noise
+    gains, which, Rs = [], [], []
+    for p in points:
+        fl = _filters(prob, lin, dict(zip(pn, np.exp(p[:nf]), strict=True)), np.exp(p[nf:]))
+        Rs.append([f.R for f in fl])
+        for m in range(M):
+            gains.append(fl[m].K)
+            which.append(m)
+    th = np.repeat(theta[None, :], len(which), axis=0)
+    xx = None if x0 is None else x0[np.array(which)]
+    batch, innov = prob.run(th, np.array(which, dtype=np.int64), xx, gains=gains)
+    J = np.zeros(points.shape[0])
+    eps: list[list[np.ndarray]] = [[] for _ in range(points.shape[0])]
+    N = []
+    for m in range(M):
+        z = np.asarray(prob.measured(m), float)
+        N.append(int(np.isfinite(z).any(axis=1).sum()))
+    for b, m in enumerate(which):
+        i = b // M
+        n_m = np.asarray(prob.measured(m)).shape[0]
+        e = innov[b, :n_m]
+        eps[i].append(e)
+        if batch.diverged[b]:
+            J[i] = np.inf
+            continue
+        R = Rs[i][m]
+        J[i] += 0.5 * float(np.einsum("ni,ij,nj->", e, np.linalg.inv(R), e)) + 0.5 * N[m] * float(np.linalg.slogdet(R)[1])
+    return J, eps, Rs, N

@@ -1,0 +1,161 @@
+"""Filter error on the nonlinear 6-DOF simulation (estimate/filter_error/nonlinear.py).
+
+Known answers: the maneuvers are simulated by aerofit.sim with the linear truth model of
+test_output_error.py (a generic business jet, values assumed) through a lateral gust that is a
+first-order Gauss–Markov process of known intensity (σ 0.8 m/s) and time constant (L/V with L
+= 533.4 m, the estimator's default), injected as the air mass's east velocity; the measurements
+carry white noise of known σ.  The fits start from the equation-error values of
+test_oe_turbulence.py and do not know the gusts.  With zero process noise filter error must be
+output error exactly; with the gust estimated as process noise it must recover the truth within
+2σ where output error is many σ off.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from test_oe_turbulence import EE, INCS, SIG, TRUE_INC
+from test_output_error import AIRCRAFT, LAT_CONTROLS, LAT_OUT, linear_model, make_maneuver
+
+from aerofit.aircraft import Aircraft
+from aerofit.errors import EstimationError
+from aerofit.estimate.filter_error.nonlinear import default_process_noise
+from aerofit.estimate.output_error.estimator import OutputErrorEstimator
+from aerofit.records import Maneuver, TimeHistory
+from aerofit.workflow.options import OutputErrorStageOptions
+
+SIGMA_G = 0.8  # [m/s] injected gust intensity
+V0 = 150.0
+
+
+def markov_gust(seed: int):
+    """East wind [m/s]: first-order Gauss–Markov, time constant 533.4 m / V0, stationary start."""
+    def wind(t):
+        rng = np.random.default_rng(seed)
+        d = math.exp(-(t[1] - t[0]) * V0 / 533.4)
+        v = np.empty(t.size)
+        v[0] = SIGMA_G * rng.standard_normal()
+        for k in range(1, t.size):
+            v[k] = d * v[k - 1] + SIGMA_G * math.sqrt(1 - d * d) * rng.standard_normal()
+        W = np.zeros((t.size, 3))
+        W[:, 1] = v
+        return W
+    return wind
+
+
+def gusty_maneuver(ac, seed):
+    man = make_maneuver(linear_model(), ac, LAT_CONTROLS, LAT_OUT, mid=f"gust{seed}", V=V0, T=16.0, noise=SIG,
+                        seed=5 + seed, mach=0.45, wind=markov_gust(seed))
+    data = dict(man.data.channels)
+    for c in ("wind_n", "wind_e", "wind_d"):  # the fit does not know the gusts
+        data.pop(c)
+    return Maneuver(man.meta, TimeHistory(man.data.t, data, name=man.id))
+
+
+@pytest.fixture(scope="module")
+def ac():
+    return Aircraft.from_dict(AIRCRAFT)
+
+
+@pytest.fixture(scope="module")
+def fits(ac):
+    out = []
+    for seed in (0, 1, 2):
+        man = gusty_maneuver(ac, seed)
+        oe = OutputErrorEstimator(INCS, LAT_OUT, solver="gauss-newton").fit(linear_model(EE, name="ee"), [man], ac)
+        fe = OutputErrorEstimator(INCS, LAT_OUT, solver="gauss-newton", method="filter-error",
+                                  gust_model="first-order").fit(linear_model(EE, name="ee"), [man], ac)
+        out.append((man, oe, fe))
+    return out
+
+
+def test_default_process_noise_follows_the_axes_of_the_outputs():
+    assert default_process_noise(LAT_OUT) == ("v_g",)
+    assert default_process_noise(["alpha", "q", "az"]) == ("w_g",)
+    assert default_process_noise(["V", "alpha", "q", "beta"]) == ("u_g", "v_g", "w_g")
+
+
+def test_zero_process_noise_is_output_error_exactly(ac, fits):
+    man, oe, _ = fits[0]
+    fe0 = OutputErrorEstimator(INCS, LAT_OUT, solver="gauss-newton", method="filter-error",
+                               process_noise_start={"v_g": 0.0}).fit(linear_model(EE, name="ee"), [man], ac)
+    assert fe0.success and fe0.method == "filter_error"
+    np.testing.assert_allclose(fe0.increment, oe.increment, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(fe0.std, oe.std, rtol=1e-10)
+    assert fe0.filter_error["process_noise"]["v_g"]["value"] == 0.0
+
+
+def test_filter_error_recovers_the_truth_where_output_error_is_biased(fits):
+    worst_oe = max(int(np.sum(np.abs(oe.increment - TRUE_INC) > 3 * oe.std)) for _, oe, _ in fits)
+    assert worst_oe >= 2  # output error: two derivatives or more beyond 3σ on some record
+    for man, _, fe in fits:
+        assert fe.success, fe.message
+        z = (fe.increment - TRUE_INC) / fe.std
+        assert np.all(np.abs(z) <= 2.0), (man.id, z)
+        sig = fe.filter_error["process_noise"]["v_g"]
+        assert sig["value"] == pytest.approx(SIGMA_G, rel=0.35) and sig["std"] > 0
+        # the filter: the gust state and the lateral states, each gain within the measurement
+        kc = fe.filter_error["maneuvers"][man.id]["KC"]
+        assert set(kc) == {"beta", "phi", "p", "r", "v_g"} and all(0 <= v <= 1 for v in kc.values())
+        d = fe.to_dict()
+        assert d["method"] == "filter_error" and json.loads(json.dumps(d["filter_error"]))["converged"] is True
+        assert d["settings"]["method"] == "filter-error"
+
+
+def test_filter_error_settings_are_checked(ac, fits):
+    man = fits[0][0]
+    with pytest.raises(EstimationError, match="not a filter state.*w_g"):
+        OutputErrorEstimator(INCS, LAT_OUT, method="filter-error", process_noise=("w_gust",)).fit(
+            linear_model(EE), [man], ac)
+    with pytest.raises(EstimationError, match="measured or held"):
+        OutputErrorEstimator(INCS, LAT_OUT, method="filter-error", process_noise=("phi",)).fit(
+            linear_model(EE), [man], ac, measured_states=("phi",))
+    with pytest.raises(EstimationError, match="method must be"):
+        OutputErrorEstimator(INCS, LAT_OUT, method="kalman")  # type: ignore[arg-type]
+
+
+def test_stage_options_take_the_method():
+    o = OutputErrorStageOptions.from_dict({"method": "filter-error", "process_noise": ["v_g"]})
+    assert o.estimator_options() == {"solver": "nl2sol", "method": "filter-error", "process_noise": ("v_g",),
+                                     "gust_scale_length": 533.4, "gust_model": "dryden"}
+    assert OutputErrorStageOptions.from_dict(o.to_dict()) == o
+    assert OutputErrorStageOptions().estimator_options() == {"solver": "nl2sol"}
+    from aerofit.errors import SchemaError
+
+    with pytest.raises(SchemaError, match="process_noise.*'v_gust'.*v_g"):
+        OutputErrorStageOptions.from_dict({"process_noise": ["v_gust"]})
+    with pytest.raises(SchemaError, match="method must be"):
+        OutputErrorStageOptions.from_dict({"method": "fem"})
+
+
+def test_fit_oe_cli_by_filter_error(tmp_path, ac, fits, capsys):
+    from test_oe_cli import AIRCRAFT_TOML, _model_toml
+
+    from aerofit.cli import main
+    from aerofit.records import ManeuverMeta
+    from aerofit.store.database import Database
+
+    man = fits[0][0]
+    (tmp_path / "ac.toml").write_text(AIRCRAFT_TOML)
+    with Database.init(tmp_path / "db") as d:
+        d.save_aircraft(tmp_path / "ac.toml")
+        d.import_maneuver(ManeuverMeta(man.id, aircraft="generic-jet", configuration="cruise",
+                                       maneuver_type="pedal_doublet", mach_nominal=0.45), man.data)
+    (tmp_path / "ee.toml").write_text(_model_toml(EE))  # the equation-error start, as linear_model(EE)
+    out = tmp_path / "fe.json"
+    args = ["--db", str(tmp_path / "db"), "-q", "fit-oe", str(tmp_path / "ee.toml"), "--maneuver", man.id,
+            "-e", "dCn_beta=Cn:beta", "-e", "dCn_r=Cn:rshat", "-e", "dCn_dr=Cn:dr", "--solver", "gauss-newton",
+            "--no-save", "--json", str(out)]
+    assert main([*args, "--method", "filter-error", "--process-noise", "v_g",
+                        "--gust-model", "first-order"]) == 0
+    (r,) = json.loads(out.read_text())["results"]
+    assert r["method"] == "filter_error" and r["converged"] is True
+    fe = fits[0][2]
+    for k, n in enumerate(("dCn_beta", "dCn_r", "dCn_dr")):
+        assert r["parameters"][n]["value"] == pytest.approx(fe.increment[k], abs=1e-3 * fe.std[k] + 1e-12)
+    assert set(r["filter_error"]) >= {"process_noise", "measurement_noise_std", "maneuvers", "passes"}
+    assert main([*args, "--process-noise", "v_g"]) == 1
+    assert "add --method filter-error" in capsys.readouterr().err
