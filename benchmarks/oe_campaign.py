@@ -27,6 +27,7 @@ Input: a campaign processed through ``reconstruct`` (e.g. by benchmarks/ee_campa
 (default ``s3b-baseline-oft``; the equation-error model when one is stored).
 
     .venv/bin/python benchmarks/oe_campaign.py --db DIR --campaign DIR [--start NAME] [--types ...]
+        [--method filter-error [--gust-model dryden|first-order]]
 """
 
 from __future__ import annotations
@@ -105,6 +106,9 @@ def main() -> None:
                          "credit_resolved; the pipeline does not)")
     ap.add_argument("--six-dof", action="store_true", help="integrate all states (no measured V, α, q, θ)")
     ap.add_argument("--drop-channels", default="", help="with --data truth: channels left out (comma-separated)")
+    ap.add_argument("--method", choices=("output-error", "filter-error"), default="output-error",
+                    help="filter-error: turbulence estimated as process noise (then no turbulence σ is added)")
+    ap.add_argument("--gust-model", choices=("dryden", "first-order"), default="dryden")
     args = ap.parse_args()
 
     import pandas as pd
@@ -131,8 +135,9 @@ def main() -> None:
     b, cbar = ac.geometry.b, ac.geometry.cbar
     terms = INCREMENTS[:3] if args.start in ("truth", "truth+baseline-cn") else INCREMENTS + (EXTRA if args.extra else [])
     incs = [Correction.new_term(n, c, r) for n, c, r in terms]
+    fe = {"method": args.method, "gust_model": args.gust_model} if args.method == "filter-error" else {}
     est = OutputErrorEstimator(incs, OUTPUTS, cost="ml", max_iterations=40,
-                               output_biases=("beta", "p", "r", "ay") if args.extra else ())
+                               output_biases=("beta", "p", "r", "ay") if args.extra else (), **fe)
     sim: dict[str, Any] = {"trim": "general", "thrust": "recorded", "measured_states": ("V", "alpha", "q", "theta")}
     if args.six_dof:
         sim["measured_states"] = ()
@@ -180,7 +185,7 @@ def main() -> None:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)
                 res = propagate_calibration(est, res, start, man, pre, cal, ac, **sim)
-                if not args.true_gusts:  # the turbulence the fit does not model (intensity from its residuals)
+                if not args.true_gusts and not fe:  # the turbulence the fit does not model (from its residuals)
                     spacing = cal.options.get("wind_knot_spacing") if cal.options.get("wind_variation") else None
                     res = propagate_turbulence(est, res, start, man, ac, draws=args.draws, resolved_spacing=spacing,
                                                credit_resolved=args.resolved and spacing is not None, **sim)
@@ -193,6 +198,10 @@ def main() -> None:
             tsig = json.loads((args.campaign / "truth" / "winds.json").read_text())["blocks"].get(block, {})
             print(f"    turbulence σ from the residuals {res.turbulence['intensity']:.3f} m/s "
                   f"(truth {tsig.get('turbulence_sigma', math.nan):.3f})")
+        if res.filter_error:
+            print("    filter error: process noise " + ", ".join(
+                f"{k} {v['value']:.3f}±{v['std']:.3f}" for k, v in res.filter_error["process_noise"].items())
+                + f", {len(res.filter_error['passes'])} passes")
         row = "  ".join(f"{n} {res.increment[k]:+.4f}±{res.std_colored[k]:.4f}"
                         + (f" cal ±{res.std_calibration[k]:.4f}" if res.calibration else "")
                         + (f" turb ±{res.std_turbulence[k]:.4f}" if res.turbulence else "")

@@ -105,6 +105,19 @@ def test_filter_error_recovers_the_truth_where_output_error_is_biased(fits):
         assert d["settings"]["method"] == "filter-error"
 
 
+def test_a_filter_error_result_reruns_through_its_own_filter(ac, fits):
+    """simulated_outputs (and the data sensitivities behind --uncertainty calibration) of a
+    filter-error result run the result's filter: they give back the fitted predictions."""
+    man, _, fe = fits[0]
+    est = OutputErrorEstimator(INCS, LAT_OUT, solver="gauss-newton", method="filter-error", gust_model="first-order")
+    (y,) = est.simulated_outputs(fe, linear_model(EE, name="ee"), [man], ac)
+    np.testing.assert_allclose(y, fe.maneuvers[0].simulated, rtol=0, atol=1e-12)
+    from aerofit.estimate.uncertainty.oe_turbulence import propagate_turbulence
+
+    with pytest.raises(EstimationError, match="process noise"):
+        propagate_turbulence(est, fe, linear_model(EE, name="ee"), man, ac)
+
+
 def test_filter_error_settings_are_checked(ac, fits):
     man = fits[0][0]
     with pytest.raises(EstimationError, match="not a filter state.*w_g"):
@@ -129,6 +142,8 @@ def test_stage_options_take_the_method():
         OutputErrorStageOptions.from_dict({"process_noise": ["v_gust"]})
     with pytest.raises(SchemaError, match="method must be"):
         OutputErrorStageOptions.from_dict({"method": "fem"})
+    with pytest.raises(SchemaError, match="turbulence.*process noise"):
+        OutputErrorStageOptions.from_dict({"method": "filter-error", "uncertainty": ["turbulence"]})
 
 
 def test_fit_oe_cli_by_filter_error(tmp_path, ac, fits, capsys):

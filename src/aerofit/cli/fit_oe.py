@@ -200,6 +200,9 @@ def cmd_fit_oe(args: argparse.Namespace) -> int:
     from ..workflow.calibrations import propagate_oe_uncertainty
 
     check_sources(uncertainty, "--uncertainty")
+    if fe and "turbulence" in uncertainty:
+        raise EstimationError("--uncertainty turbulence is output error's: filter error estimates the turbulence as "
+                              "process noise (its σ already hold it)")
     if args.turbulence_draws is None:
         args.turbulence_draws = 16
     if args.turbulence_draws < 2:

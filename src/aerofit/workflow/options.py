@@ -197,6 +197,9 @@ class OutputErrorStageOptions:
         L = d.get("gust_scale_length", default.gust_scale_length)
         if not isinstance(L, (int, float)) or isinstance(L, bool) or not (L > 0 and math.isfinite(L)):
             raise SchemaError(f"{where} gust_scale_length must be a positive length [m], got {L!r}")
+        if method == "filter-error" and "turbulence" in unc:
+            raise SchemaError(f"{where} uncertainty 'turbulence' is output error's: filter error estimates the "
+                              "turbulence as process noise (its σ already hold it); leave it out")
         gm = d.get("gust_model", default.gust_model)
         if gm not in ("dryden", "first-order"):
             raise SchemaError(f"{where} gust_model must be 'dryden' or 'first-order', got {gm!r}")

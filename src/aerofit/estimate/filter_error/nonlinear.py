@@ -598,16 +598,26 @@ def fit_filter_error_6dof(est: Any, model: Any, maneuvers: Sequence[Any], aircra
     z = None
     passes: list[dict[str, Any]] = []
     filters: list[ManeuverFilter] = []
-    # measurement noise start: the output-error residual at the start values
-    batch, innov = prob.run(np.repeat(theta[None, :], M, axis=0), np.arange(M))
-    if np.any(batch.diverged):
-        raise EstimationError("filter error: the simulation diverged at the start values: "
-                              + "; ".join(r for r in batch.reasons if r))
-    R_m = _innovation_var(innov, prob, M)
+    # the start, as the book's: output error (zero gain) from the given values; the measurement
+    # noise from the records' sample-to-sample differences (half their mean square: the noise
+    # where the motion is smooth at the sampling rate), or output error's residual if smaller
     sig_std = {s: math.nan for s in pn}
     message = ""
     converged = False
-    for it in range(max(int(est.filter_passes), 1)):
+    if pn and not fixed_zero:
+        res = inner_est.fit_problem(prob, model2)
+        if not res.success:
+            message = f"the output-error start did not converge: {res.message}"
+        z = np.concatenate([np.asarray(res.increment, float), np.asarray(res.nuisance, float)])
+        theta = _theta_of(res, prob, model2)
+        passes.append({"pass": 0, "process_noise": {s: 0.0 for s in pn}, "cost": float(res.cost),
+                       "success": bool(res.success), "iterations": int(res.iterations)})
+    R_m = _noise_floor(prob, M)
+    if res is not None and np.all(np.asarray(res.noise_std).shape[-1:] == (ny,)):
+        R_m = np.minimum(R_m, np.asarray(res.noise_std, float).reshape(-1, ny).mean(axis=0) ** 2)
+    for it in range(len(passes), max(int(est.filter_passes), 1) + len(passes)):
+        if message:
+            break
         x0 = _x0_of(res, prob, M) if res is not None else None
         lin = [prob.linearize(theta, m, None if x0 is None else x0[m]) for m in range(M)]
         if pn and not fixed_zero:
@@ -669,6 +679,29 @@ def fit_filter_error_6dof(est: Any, model: Any, maneuvers: Sequence[Any], aircra
     return out
 
 
+def filter_problem_at(est: Any, result: Any, inner: Any) -> tuple[FilterErrorSimProblem, Any]:
+    """The filter problem of a filter-error *result* on the simulation problem *inner* (the same
+    maneuvers, or the same with other data) with the result's gains, and the estimator of its
+    parameter step: what output error's data sensitivities and simulated outputs run on."""
+    fe = result.filter_error
+    pn = tuple(fe["process_noise"])
+    prob = FilterErrorSimProblem(inner, est.outputs, pn, output_biases=est.output_biases,
+                                 gust_scale_length=float(fe["gust_scale_length_m"]),
+                                 gust_model=str(fe.get("gust_model", "first-order")))
+    gains = []
+    for mid in prob.maneuver_ids:
+        if mid not in fe["maneuvers"]:
+            raise EstimationError(f"maneuver {mid!r} was not fitted by this filter-error result "
+                                  f"(fitted: {sorted(fe['maneuvers'])})")
+        K = np.asarray(fe["maneuvers"][mid]["gain"], float)
+        if K.shape != (len(prob.states), len(est.outputs)):
+            raise EstimationError(f"the result's gain of {mid!r} has shape {K.shape}; the filter has "
+                                  f"{len(prob.states)} states and {len(est.outputs)} outputs")
+        gains.append(K)
+    prob.gains = gains  # type: ignore[assignment]
+    return prob, replace_estimator(est, prob)
+
+
 def replace_estimator(est: Any, prob: FilterErrorSimProblem) -> Any:
     """The output-error estimator of the parameter step: *est*'s settings, its output biases
     moved into the filter problem (as ``bias_<output>`` initial states)."""
@@ -708,6 +741,21 @@ def _theta_of(res: Any, prob: FilterErrorSimProblem, model2: Any) -> np.ndarray:
     return prob.theta0
 
 
+def _noise_floor(prob: FilterErrorSimProblem, M: int) -> np.ndarray:
+    """Per output half the mean square of the records' sample-to-sample differences (white
+    noise of variance r makes it r; the motion adds little at the sampling rate)."""
+    ss = np.zeros(len(prob.output_names))
+    n = np.zeros(len(prob.output_names))
+    for m in range(M):
+        d = np.diff(np.asarray(prob.measured(m), float), axis=0)
+        if prob._wrap.any():
+            d[:, prob._wrap] = (d[:, prob._wrap] + math.pi) % (2 * math.pi) - math.pi
+        v = np.isfinite(d)
+        ss += np.sum(np.where(v, d * d, 0.0), axis=0)
+        n += v.sum(axis=0)
+    return np.maximum(0.5 * ss / np.maximum(n, 1), 1e-16)
+
+
 def _innovation_var(innov: np.ndarray, prob: FilterErrorSimProblem, M: int) -> np.ndarray:
     """Mean square of the innovations per output over all maneuvers (samples with data)."""
     ss = np.zeros(innov.shape[2])
@@ -744,15 +792,24 @@ def _noise_step(prob: FilterErrorSimProblem, lin: Sequence[tuple[np.ndarray, np.
     M = len(prob.maneuver_ids)
     nf = len(pn)
     hstep = 0.02
+    # start the measurement noise where the innovations put it for these intensities,
+    # R_m = R̂ − C P Cᵀ (one filter run): the scoring then has the ridge between process and
+    # measurement noise to walk, not the way there
+    fl = _filters(prob, lin, sig, R_m)
+    _, innov = prob.run(np.repeat(theta[None, :], M, axis=0), np.arange(M), x0, gains=[f.K for f in fl])
+    Rhat = _innovation_var(innov, prob, M)
+    CPC = np.mean([np.diag(f.C @ f.P @ f.C.T) for f in fl], axis=0)
+    R_m = np.maximum(Rhat - CPC, 0.05 * Rhat)
     lo = np.concatenate([np.full(nf, math.log(1e-6)), np.log(np.maximum(R_m, 1e-30)) - 12.0])
     hi = np.concatenate([np.full(nf, math.log(50.0)), np.log(np.maximum(R_m, 1e-30)) + 6.0])
     x = np.concatenate([np.log(np.clip([sig[s] for s in pn], 1e-6, 50.0)), np.log(np.maximum(R_m, 1e-30))])
     x = np.clip(x, lo, hi)
     n = x.size
+    clip = np.concatenate([np.full(nf, 1.0), np.full(n - nf, 3.0)])  # log steps: factor e, e³
     info = np.eye(n)
     J_best = math.inf
     step = np.zeros(n)
-    for _ in range(20):
+    for it in range(20):
         pts = [x]
         for i in range(n):
             for sg in (1.0, -1.0):
@@ -781,11 +838,18 @@ def _noise_step(prob: FilterErrorSimProblem, lin: Sequence[tuple[np.ndarray, np.
             step = -np.linalg.solve(info + 1e-9 * np.diag(np.diag(info) + 1e-12), g)
         except LinAlgError:
             step = -g / np.maximum(np.diag(info), 1e-12)
-        step = np.clip(np.where(np.isfinite(step), step, 0.0), -1.0, 1.0)
+        # the scoring step taken in the variances (σ², R_m), not their logarithms: for one
+        # variance alone that is the step straight to the innovations' mean square, where a
+        # log step falls short by far when the start is far above it
+        step = np.where(np.isfinite(step), step, 0.0)
+        step[:nf] = 0.5 * np.log(np.maximum(1.0 + 2.0 * step[:nf], 0.05))
+        step[nf:] = np.log(np.maximum(1.0 + step[nf:], 0.05))
+        step = np.clip(step, -clip, clip)
         x_new = np.clip(x + step, lo, hi)
         step = x_new - x
         x = x_new
-        if float(np.max(np.abs(step))) < 2e-3:
+        log.debug("noise step %d: J %.6g, log-parameter step %s", it, J_best, np.round(step, 4))
+        if float(np.max(np.abs(step))) < 5e-3:
             break
     sig_new = {s: float(math.exp(v)) for s, v in zip(pn, x[:nf], strict=True)}
     try:

@@ -892,8 +892,13 @@ class OutputErrorEstimator:
         """The fit machinery on *maneuvers* (prepared model *model2*) and *result*'s unknown vector."""
         from ._sim import AerofitSimProblem
 
-        problem = AerofitSimProblem(model2, maneuvers, aircraft, outputs=self.outputs, **sim_options)
-        f = _Fit(self, problem, _resolve(model2, self.estimate), model2)
+        problem: SimulationProblem = AerofitSimProblem(model2, maneuvers, aircraft, outputs=self.outputs, **sim_options)
+        est: OutputErrorEstimator = self
+        if result.filter_error:  # the filter of the fit, its gains as estimated
+            from ..filter_error.nonlinear import filter_problem_at
+
+            problem, est = filter_problem_at(self, result, problem)
+        f = _Fit(est, problem, _resolve(model2, est.estimate), model2)
         z = np.concatenate([np.asarray(result.increment, float), np.asarray(result.nuisance, float)])
         if z.size != f.nz or f.ny != len(result.output_names):
             raise EstimationError(f"result has {z.size} unknowns and {len(result.output_names)} outputs; this "

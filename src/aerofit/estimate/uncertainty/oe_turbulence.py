@@ -111,6 +111,9 @@ def propagate_turbulence(
         leaves out most of the effect, and the standard errors come out too small.  Default:
         the effect of the whole spectrum (conservative).
     """
+    if result.filter_error:
+        raise EstimationError("a filter-error fit estimates the turbulence as process noise: its standard errors "
+                              "already hold it; propagate_turbulence is for output-error fits")
     if len(result.maneuvers) != 1 or result.maneuver_ids[0] != maneuver.id:
         raise EstimationError("propagate_turbulence works on a one-maneuver result of the given maneuver "
                               f"(result has {list(result.maneuver_ids)}, maneuver is {maneuver.id!r})")

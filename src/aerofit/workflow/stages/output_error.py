@@ -53,7 +53,8 @@ def run(ws: Workspace, engine: Engine, options: OutputErrorStageOptions) -> Stag
     fp = fingerprint("output_error", ws.data_state(ids, RECONSTRUCTED), ws.model_hash(ee_name),
                      list(options.estimate), list(options.outputs), sim_options,
                      *([unc, options.turbulence_draws] if unc else []),
-                     *([options.solver] if options.solver != "nl2sol" else []))
+                     *([options.solver] if options.solver != "nl2sol" else []),
+                     *([options.estimator_options()] if options.method != "output-error" else []))
 
     def body(run_id: str) -> dict[str, Any]:
         ee = ws.stored_model(ee_name)
