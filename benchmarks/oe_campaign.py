@@ -27,7 +27,7 @@ Input: a campaign processed through ``reconstruct`` (e.g. by benchmarks/ee_campa
 (default ``s3b-baseline-oft``; the equation-error model when one is stored).
 
     .venv/bin/python benchmarks/oe_campaign.py --db DIR --campaign DIR [--start NAME] [--types ...]
-        [--method filter-error [--gust-model dryden|first-order]]
+        [--method filter-error [--gust-model dryden|first-order]] [--solver gauss-newton]
 """
 
 from __future__ import annotations
@@ -109,6 +109,7 @@ def main() -> None:
     ap.add_argument("--method", choices=("output-error", "filter-error"), default="output-error",
                     help="filter-error: turbulence estimated as process noise (then no turbulence σ is added)")
     ap.add_argument("--gust-model", choices=("dryden", "first-order"), default="dryden")
+    ap.add_argument("--solver", choices=("nl2sol", "gauss-newton"), default="nl2sol")
     args = ap.parse_args()
 
     import pandas as pd
@@ -136,7 +137,7 @@ def main() -> None:
     terms = INCREMENTS[:3] if args.start in ("truth", "truth+baseline-cn") else INCREMENTS + (EXTRA if args.extra else [])
     incs = [Correction.new_term(n, c, r) for n, c, r in terms]
     fe = {"method": args.method, "gust_model": args.gust_model} if args.method == "filter-error" else {}
-    est = OutputErrorEstimator(incs, OUTPUTS, cost="ml", max_iterations=40,
+    est = OutputErrorEstimator(incs, OUTPUTS, cost="ml", max_iterations=40, solver=args.solver,
                                output_biases=("beta", "p", "r", "ay") if args.extra else (), **fe)
     sim: dict[str, Any] = {"trim": "general", "thrust": "recorded", "measured_states": ("V", "alpha", "q", "theta")}
     if args.six_dof:
