@@ -3,6 +3,7 @@
 Not collected by pytest (generating the campaign takes ~85 s per block on one core); run::
 
     .venv/bin/python tests/preprocess/score_campaign.py --out /tmp/camp [--seed 0] [--blocks B1 B2] [--json FILE]
+        [--method {output-error,filter-error}]
 
 It generates the campaign into ``--out`` unless ``--out/db`` exists already
 (:func:`aerofit.campaign.generate.generate_campaign`), then per block: ``preprocess`` every
@@ -20,6 +21,10 @@ scores against the truth folder the pipeline never reads:
   0.5 m/s).  The truth is the constant block wind; the turbulence's own mean over the block is
   part of the error;
 * coefficients: Theil F of CX CY CZ CL CD Cl Cm Cn against ``truth/coefficients/<id>.parquet``.
+
+``--method filter-error`` calibrates by filter error (:mod:`aerofit.preprocess.compatibility_filter`)
+with the pipeline's settings less the wind splines and the instrumented vanes (the gust is the
+filter's state instead).
 
 Exit status 0 when every scored criterion passes, else 1.
 """
@@ -58,7 +63,20 @@ def injected(errors: dict[str, Any]) -> dict[str, float]:
             "tau_theta": k["attitude"], "tau_psi": k["attitude"]}
 
 
-def score(root: Path, blocks: list[str] | None) -> dict[str, Any]:
+def options_for(method: str) -> dict[str, Any]:
+    """The pipeline's calibration settings for *method*: filter error drops the wind splines and the
+    instrumental variables (the gust is its state)."""
+    from aerofit.pipeline import DEMO_CALIBRATION
+
+    d = dict(DEMO_CALIBRATION)
+    if method == "filter-error":
+        for k in ("wind_variation", "wind_knot_spacing", "wind_variation_sigma", "instrumented", "instruments",
+                  "output_instruments"):
+            d.pop(k, None)
+    return {**d, "method": method}
+
+
+def score(root: Path, blocks: list[str] | None, method: str = "output-error") -> dict[str, Any]:
     import pandas as pd
 
     from aerofit.estimate.statistics import theil
@@ -68,11 +86,10 @@ def score(root: Path, blocks: list[str] | None) -> dict[str, Any]:
 
     sens = json.loads((root / "truth" / "sensors.json").read_text())
     winds = json.loads((root / "truth" / "winds.json").read_text())
-    from aerofit.pipeline import DEMO_CALIBRATION
     from aerofit.workflow.stages.calibrate import inertial_gaps as _inertial_gaps
 
     # the pipeline's own calibration settings (wind splines, instrumented vanes)
-    options = CompatibilityOptions.from_dict(DEMO_CALIBRATION)
+    options = CompatibilityOptions.from_dict(options_for(method))
     assert set(ESTIMATE) <= set(options.estimate) and set(options.time_skew) == set(TIME_SKEW), "scored set changed"
     out: dict[str, Any] = {"blocks": {}, "failures": []}
     with Database.open(root / "db") as db:
@@ -138,12 +155,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--blocks", nargs="+", help="score only these blocks (and generate only these)")
     ap.add_argument("--json", type=Path, help="write the scores here")
+    ap.add_argument("--method", choices=("output-error", "filter-error"), default="output-error",
+                    help="calibration method (default output-error: the pipeline's own settings)")
     args = ap.parse_args(argv)
     if not (args.out / "db").exists():
         from aerofit.campaign.generate import generate_campaign
 
         generate_campaign(args.out, seed=args.seed, blocks=args.blocks)
-    res = score(args.out, args.blocks)
+    res = score(args.out, args.blocks, args.method)
     for blk, r in res["blocks"].items():
         print(f"{blk}: calibration {'converged' if r['success'] else 'FAILED'} ({r['seconds_calibrate']:.1f} s)")
         for k, p in r["parameters"].items():

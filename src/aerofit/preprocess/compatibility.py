@@ -234,6 +234,24 @@ Solver = Callable[..., Any]
 class CompatibilityOptions:
     """Settings of :func:`calibrate`.
 
+    Method
+        method : ``"output-error"`` (default): the integrated kinematics and a constant (or
+            spline) wind fitted by weighted least squares (module docstring);
+            ``"filter-error"``: the gust is a Gauss–Markov state of an extended Kalman filter
+            and the parameters are estimated by maximum likelihood on its innovations, the
+            smoothed gust becoming the wind history (:mod:`.compatibility_filter`).  The options
+            below apply to both except ``wind_variation`` and the instrumental-variable ones
+            (ignored by filter error, with a note), ``colored_residuals``, ``input_noise`` and
+            ``max_nfev`` (output error only) and the ``gust_*`` ones (filter error only).
+        gust_components : wind components (``w_n w_e w_d``) that carry a gust state (filter error).
+        gust_sigma : gust standard deviation [m/s] per component, the starting value when
+            *estimate_gust_sigma*; 0 with *estimate_gust_sigma* off: no process noise (filter
+            error is then output error).
+        gust_time_constant : correlation time [s] of the first-order Gauss–Markov gust, about the
+            Dryden scale length over the airspeed.
+        estimate_gust_sigma : estimate the gust intensities (EM step on the smoothed gust between
+            the Gauss–Newton runs, like the noise levels); off: *gust_sigma* held.
+
     What is estimated
         estimate : sensor parameters to estimate (names in :data:`SENSOR_PARAMETERS`); parameters
             whose outputs are absent are dropped with a note.
@@ -347,8 +365,28 @@ class CompatibilityOptions:
     instrument_memory: float = 1.5  # about the short-period settling time
     instrument_step: float = 0.25
     instrument_slow_spacing: float | None = 3.0
+    method: Literal["output-error", "filter-error"] = "output-error"
+    gust_components: tuple[str, ...] = ("w_n", "w_e", "w_d")
+    gust_sigma: float = 0.3
+    gust_time_constant: float = 5.0
+    estimate_gust_sigma: bool = True
 
     def __post_init__(self) -> None:
+        if self.method not in ("output-error", "filter-error"):
+            raise SchemaError(f"unknown compatibility method {self.method!r}"
+                              f"{suggest(str(self.method), ('output-error', 'filter-error'))}; allowed: "
+                              "output-error, filter-error")
+        for w in self.gust_components:
+            if w not in _WIND:
+                raise SchemaError(f"unknown gust_components component {w!r}{suggest(w, _WIND)}; allowed: {list(_WIND)}")
+        if not (np.isfinite(self.gust_time_constant) and self.gust_time_constant > 0):
+            raise SchemaError(f"compatibility option gust_time_constant must be a positive number, got "
+                              f"{self.gust_time_constant!r}")
+        if not (np.isfinite(self.gust_sigma) and self.gust_sigma >= 0):
+            raise SchemaError(f"compatibility option gust_sigma must be a number >= 0, got {self.gust_sigma!r}")
+        if self.gust_sigma == 0 and self.estimate_gust_sigma and self.gust_components:
+            raise SchemaError("compatibility option gust_sigma = 0 cannot be estimated (EM keeps a zero intensity "
+                              "at zero): give a positive starting value, or set estimate_gust_sigma = false")
         for w in self.wind_variation:
             if w not in _WIND:
                 raise SchemaError(f"unknown wind_variation component {w!r}{suggest(w, _WIND)}; allowed: {list(_WIND)}")
@@ -398,7 +436,8 @@ class CompatibilityOptions:
             if k not in names:
                 raise SchemaError(f"unknown compatibility option {k!r}{suggest(k, names)}")
         kw = dict(d)
-        for k in ("estimate", "per_maneuver", "time_skew", "outputs", "wind_variation", "instrumented", "instruments"):
+        for k in ("estimate", "per_maneuver", "time_skew", "outputs", "wind_variation", "instrumented", "instruments",
+                  "gust_components"):
             if kw.get(k) is not None:
                 kw[k] = tuple(kw[k])
         if kw.get("output_instruments") is not None:
@@ -427,6 +466,12 @@ class Calibration:
     ``estimate`` and ``std`` (the fit that found it, parameter units), ``plausible`` (the range's
     half-width), ``threshold`` (``determinability × plausible``) and, for a weak direction,
     ``direction`` (its standard error in plausible-range units, or the condition number).
+
+    ``method`` is the option ``method`` that produced it; ``filter`` (filter error only,
+    :mod:`.compatibility_filter`) holds the gust model (``gust_time_constant``, ``gust_sigma`` per
+    component), the measurement-noise std ``R_std``, the largest diagonal element of the gain
+    product ``kc_max`` and, per maneuver and air-data output, the innovation statistics
+    (``normalized_rms``, ``lag1_autocorrelation``, ``innovation_std``).
     """
 
     success: bool
@@ -450,6 +495,8 @@ class Calibration:
     wind_profiles: dict[str, Any] = field(default_factory=dict)
     # parameter -> why it was held at zero (option hold_undetermined): see the class docstring
     undetermined: dict[str, dict[str, Any]] = field(default_factory=dict)
+    method: str = "output-error"
+    filter: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         for k in ("values", "std", "std_white", "correlation"):
@@ -544,7 +591,7 @@ class Calibration:
         return result_html(f"calibration of block {self.block or '-'}", ["parameter", "value ± σ", "unit"], rows, stats)
 
     def summary(self) -> str:
-        head = f"calibration of block {self.block or '-'} ({len(self.maneuvers)} maneuvers): "
+        head = f"calibration of block {self.block or '-'} ({len(self.maneuvers)} maneuvers, {self.method}): "
         head += "converged" if self.success else f"FAILED: {self.message}"
         lines = [head]
         for n, v, s in zip(self.names, self.values, self.std, strict=True):
@@ -579,6 +626,7 @@ class Calibration:
             "correlation": self.correlation.tolist(), "held": dict(self.held), "noise_std": dict(self.noise_std),
             "fit": self.fit, "nfev": self.nfev, "cost": self.cost, "notes": list(self.notes), "options": self.options,
             "wind_profiles": self.wind_profiles, "undetermined": {k: dict(v) for k, v in self.undetermined.items()},
+            "method": self.method, "filter": self.filter,
             # the shared result vocabulary's keys not above; "status" is left out: the pipeline
             # rejects implausible calibrations by setting "success" in this record afterwards
             **{k: v for k, v in vocabulary_json(self.names, self.values, self.std, self.cov, self.success,
@@ -600,7 +648,8 @@ class Calibration:
                    dict(d.get("noise_std", {})), dict(d.get("fit", {})), int(d.get("nfev", 0)),
                    float(d["cost"]) if d.get("cost") is not None else float("nan"), tuple(d.get("notes", ())),
                    dict(d.get("options", {})), dict(d.get("wind_profiles", {})),
-                   {k: dict(v) for k, v in (d.get("undetermined") or {}).items()})
+                   {k: dict(v) for k, v in (d.get("undetermined") or {}).items()},
+                   str(d.get("method", "output-error")), dict(d.get("filter") or {}))
 
 
 # ------------------------------------------------------------------------------------------
@@ -1384,7 +1433,15 @@ def calibrate(
     Calibration
         ``success=False`` (with a warning) when the solver did not converge, the result is
         not finite, or the parameters are not identifiable from the data.
+
+    With ``options.method == "filter-error"`` the block is calibrated by
+    :func:`.compatibility_filter.calibrate_filter_error` instead (its own Gauss–Newton; *solver*
+    is not used).
     """
+    if options is not None and options.method == "filter-error":
+        from .compatibility_filter import calibrate_filter_error
+
+        return calibrate_filter_error(maneuvers, aircraft, options, block=block)
     # The products here are small (hundreds of columns): BLAS threads gain nothing on them and,
     # on a busy machine or beside other workers, lose a great deal waiting for each other.
     with threadpool_limits(limits=1, user_api="blas"):

@@ -1,0 +1,123 @@
+"""Data compatibility by filter error (``CompatibilityOptions(method="filter-error")``).
+
+Provenance of the truth: the analytic flights and gusts of test_compatibility_turbulence.py
+(_flight.py's exact kinematics in a wind W(t) = W0 + gust(t), the aircraft turned into the slow
+gust so that the gust correlates with the kinematic flow angles), measured with the sensor errors
+of ``SensorErrors()`` and, for the lag test, an α-vane time skew of 0.06 s (``measure`` reads the
+vane at ``t − 0.06`` by linear interpolation of the true history).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from _flight import SensorErrors, make_aircraft, measure, truth
+from test_compatibility_turbulence import CHECKED, W0, _flights
+
+from aerofit.errors import DataError, SchemaError
+from aerofit.preprocess import Calibration, CompatibilityOptions, apply_calibration, calibrate, preprocess
+from aerofit.records import Channel, Maneuver, ManeuverMeta, TimeHistory
+
+TAU = 0.06  # injected α-vane time skew [s]
+ERRORS = SensorErrors(tau_alpha_vane=TAU)
+VANE = ("k_alpha", "b_alpha", "k_beta", "b_beta", "tau_alpha_vane", "b_V")
+
+
+@pytest.fixture(scope="module")
+def flights():  # type: ignore[no-untyped-def]
+    ac = make_aircraft()
+    rng = np.random.default_rng(11)
+    pre = [preprocess(measure(truth(fl, np.arange(0, T, 0.02), wind=wind), ac, ERRORS, rng, maneuver_id=name),
+                      ac).data for name, fl, T, wind in _flights()]
+    return ac, pre
+
+
+def _true(k: str) -> float:
+    return float(getattr(ERRORS, k))
+
+
+def test_without_process_noise_filter_error_is_output_error(flights) -> None:  # type: ignore[no-untyped-def]
+    """Known answer: with the gust intensity held at zero the Kalman gain vanishes and the
+    innovations are the output-error residuals, so both methods minimise the same weighted
+    least-squares cost (one noise iteration: the same weights _SIGMA0)."""
+    ac, pre = flights
+    base = dict(estimate=(*CHECKED, "w_n", "w_e"), time_skew=("alpha_vane",), noise_iterations=1, input_noise=False,
+                colored_residuals=False)
+    oe = calibrate(pre, ac, CompatibilityOptions(**base), block="B1")  # type: ignore[arg-type]
+    fe = calibrate(pre, ac, CompatibilityOptions(**base, method="filter-error", gust_sigma=0.0,  # type: ignore[arg-type]
+                                                 estimate_gust_sigma=False), block="B1")
+    assert oe.success and fe.success, (oe.message, fe.message)
+    assert fe.method == "filter-error" and oe.method == "output-error"
+    assert fe.names == oe.names
+    # the output-error solver stops within ~1.4e-3 of its standard errors, filter error within 1e-4
+    np.testing.assert_allclose((fe.values - oe.values) / oe.std_white, 0.0, atol=5e-3)
+    # the same information matrix: conventional standard errors agree
+    np.testing.assert_allclose(fe.std, oe.std_white, rtol=1e-3)
+    assert fe.filter["kc_max"] == 0.0
+
+
+def test_gusts_bias_output_error_but_not_filter_error(flights) -> None:  # type: ignore[no-untyped-def]
+    """The gust correlates with the kinematic flow angles: the constant-wind output-error fit
+    puts the vane scale factors many of its standard errors off; filter error with the gust as
+    a Gauss–Markov state recovers every vane parameter, the α-vane lag included, within 2σ.
+    The correlation time 30 s is the test gusts' (sinusoids of 14–18 s period); the gust
+    intensity is estimated (EM)."""
+    ac, pre = flights
+    base = dict(estimate=(*CHECKED, "w_n", "w_e"), time_skew=("alpha_vane",), input_noise=False)
+    oe = calibrate(pre, ac, CompatibilityOptions(**base), block="B1")  # type: ignore[arg-type]
+    fe = calibrate(pre, ac, CompatibilityOptions(**base, method="filter-error", gust_time_constant=30.0),  # type: ignore[arg-type]
+                   block="B1")
+    assert oe.success and fe.success, (oe.message, fe.message)
+    for k in ("k_alpha", "k_beta"):
+        assert abs(oe.value(k) - _true(k)) > 10 * oe.std_white[oe.names.index(k)], (k, oe.value(k))
+    for k in VANE:
+        z = (fe.value(k) - _true(k)) / fe.std_of(k)
+        assert abs(z) < 2.0, (k, fe.value(k), _true(k), fe.std_of(k))
+    np.testing.assert_allclose(fe.wind[:2], W0[:2], atol=0.2)
+    # the gust is there and estimated: a few tenths of a m/s, the innovations about white
+    sig = fe.filter["gust_sigma"]
+    assert set(sig) == {"w_n", "w_e", "w_d"} and all(0.05 < v < 0.6 for v in sig.values()), sig
+    for stats in fe.filter["innovations"].values():
+        for o, st in stats.items():
+            assert abs(st["lag1_autocorrelation"]) < 0.2 and 0.8 < st["normalized_rms"] < 1.2, (o, st)
+    assert 0.0 < fe.filter["kc_max"] <= 1.0
+
+
+def test_smoothed_gust_reaches_the_corrected_records_and_round_trips(flights) -> None:  # type: ignore[no-untyped-def]
+    ac, pre = flights
+    fe = calibrate(pre, ac, CompatibilityOptions(estimate=(*CHECKED, "w_n", "w_e"), method="filter-error",
+                                                 gust_time_constant=30.0, noise_iterations=2, estimate_gust_sigma=False),
+                   block="B1")
+    assert fe.success, fe.message
+    back = Calibration.from_dict(fe.to_dict())
+    assert back.method == "filter-error" and back.filter["gust_sigma"] == fe.filter["gust_sigma"]
+    t = np.asarray(pre[2].t)
+    np.testing.assert_allclose(back.wind_history(t, "LAT"), fe.wind_history(t, "LAT"), atol=1e-12)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = apply_calibration(pre[2], fe, ac, maneuver_id="LAT")
+    W = np.column_stack([out["wind_n"], out["wind_e"], out["wind_d"]])
+    np.testing.assert_allclose(W, fe.wind_history(t, "LAT"), atol=1e-12)
+    # the smoothed gust follows the injected cross-track gust (rms 0.33 m/s) to a fraction of it
+    tr = truth(_flights()[2][1], t, wind=_flights()[2][3])
+    u = np.array([-np.sin(2.0), np.cos(2.0), 0.0])
+    err = (W - tr.wind) @ u
+    assert np.sqrt(np.mean(err**2)) < 0.3 * np.sqrt(np.mean(((tr.wind - W0) @ u) ** 2))
+    opt = CompatibilityOptions(method="filter-error", gust_components=("w_e",), gust_time_constant=8.0)
+    assert CompatibilityOptions.from_dict(opt.to_dict()) == opt
+
+
+def test_bad_input_is_named(flights) -> None:  # type: ignore[no-untyped-def]
+    ac, pre = flights
+    with pytest.raises(SchemaError, match="method"):
+        CompatibilityOptions(method="kalman")  # type: ignore[arg-type]
+    with pytest.raises(SchemaError, match="gust_components"):
+        CompatibilityOptions(method="filter-error", gust_components=("w_x",))
+    th = pre[1]
+    gone = Channel(np.full(th.n, np.nan), "rad", dropouts=np.ones(th.n, dtype=bool))  # a dead vane, flagged
+    bad = TimeHistory(th.t, {**th.channels, "beta_vane": gone}, name="LON")
+    with pytest.raises(DataError, match="LON.*beta_vane.*no valid samples"):
+        calibrate([Maneuver(ManeuverMeta("LON", aircraft="testjet", block="B1"), bad)], ac,
+                  CompatibilityOptions(method="filter-error"))
