@@ -146,6 +146,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                    help="parameters to estimate (default: accelerometer and gyro biases, vane scale factors and "
                         "biases, airspeed bias, horizontal wind)")
     c.add_argument("--time-skew", nargs="+", metavar="OUTPUT", default=None, help="outputs whose time skew is estimated")
+    c.add_argument("--method", choices=("output-error", "filter-error"), default=None,
+                   help="output-error (default): the integrated kinematics and a constant (or spline) wind fitted "
+                        "by weighted least squares; filter-error: the gust is a Gauss-Markov state of an extended "
+                        "Kalman filter, the sensor errors are estimated by maximum likelihood on its innovations and "
+                        "the RTS-smoothed gust is the corrected records' wind (option method)")
     c.add_argument("--max-nfev", type=int, default=None, help="solver evaluations per run (default 100)")
     c.add_argument("--no-input-noise", action="store_true", help="skip the input-noise part of the standard errors")
     c.add_argument("--keep-undetermined", action="store_true",
@@ -217,6 +222,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         kw["estimate"] = list(args.estimate)
     if args.time_skew:
         kw["time_skew"] = list(args.time_skew)
+    if args.method:
+        kw["method"] = args.method
     if args.max_nfev is not None:
         kw["max_nfev"] = args.max_nfev
     if args.no_input_noise:

@@ -69,7 +69,11 @@ Estimation (the filter error method)
 
     Standard errors are the Cramér–Rao bound of the filter-error information matrix
     ``Σ (∂ε/∂θ)ᵀ S⁻¹ (∂ε/∂θ)`` (the innovations of a correct model are white, so no
-    coloured-residual correction is applied); the measured inputs are treated as exact.
+    coloured-residual correction is applied; ``Calibration.std_white``), plus, with the option
+    ``input_noise``, the contribution of the accelerometer and gyro noise, which the filter
+    treats as exact inputs (the gyro noise integrates into an attitude random walk that no
+    gust state absorbs): Monte-Carlo draws through the linearised estimator, as output error
+    does.
 
 Results
     The same :class:`.compatibility.Calibration` as output error, with ``method =
@@ -418,6 +422,45 @@ class _FilterProblem:
         self.g = float(g)
         self.R = {o: _oe._SIGMA0[o] ** 2 for o in prob.outputs}
         self.nfev = 0
+        # per maneuver, (S⁻¹J, J of the other outputs) of the last normal(): the input-noise term
+        self.last_jacobians: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def input_noise_covariance(self, theta: np.ndarray, runs: list[dict[str, Any]], Minv: np.ndarray,
+                               draws: int) -> np.ndarray:
+        """Covariance added by white noise on the measured inputs, which the filter (like output
+        error) treats as exact: linearised at the estimate, ``δθ = −M⁻¹ Jᵀ S⁻¹ δε`` for the
+        innovation change ``δε`` an input-noise sequence causes (noise std per input from the
+        Fourier smoother's residual, :attr:`.compatibility._Prepared.input_sigma`; fixed seed;
+        all draws of a maneuver through the filter in one batch, gains recomputed); the sample
+        covariance over *draws* sequences (as output error's
+        :func:`.compatibility._input_noise_covariance`)."""
+        rng = np.random.default_rng(20240611)
+        G = np.zeros((theta.size, draws))
+        for m, run in enumerate(runs):
+            man = self.mans[m]
+            p = man.prep
+            n = p.t.size
+            P = run["P"]
+            SJ, Jo = self.last_jacobians[m]
+            Xb = np.empty((draws, 3, n, 10))
+            dEo = np.zeros((draws, n, len(man.others)))
+            for k in range(draws):
+                noise = rng.standard_normal((n, 6)) * p.input_sigma
+                pn = dataclasses.replace(p, acc=np.ascontiguousarray(p.acc + noise[:, :3]),
+                                         omega=np.ascontiguousarray(p.omega + noise[:, 3:]))
+                Xb[k] = _delayed_states(p.t, _trajectory(pn, P, self.g), [P.get(f"tau_{o}", 0.0) for o in AIR])
+                if man.others:
+                    dEo[k] = _other_residuals(dataclasses.replace(man, prep=pn), P, self.g) - run["Eo"]
+            sc, bi, wm = (np.tile(a, (draws, 1)) for a in _sensor(P))
+            E, _ = _ekf_batch(p.t, Xb, man.roff, man.Z, self._Rv(), sc, bi, wm, self.T, self.sig2, run["E"])
+            self.nfev += draws
+            ix = np.asarray(self.prob.idx[m])
+            g = np.einsum("nip,kni->pk", SJ, E - run["E"][None])
+            for i, o in enumerate(man.others):
+                g += (Jo[:, i, :].T @ dEo[:, :, i].T) / self.R[o]
+            G[ix] += g
+        D = -(Minv @ G)
+        return np.asarray(D @ D.T / max(draws, 1))
 
     def _Rv(self) -> np.ndarray:
         return np.array([self.R.get(o, 1.0) for o in AIR])
@@ -503,10 +546,12 @@ class _FilterProblem:
         p = theta.size
         N = np.zeros((p, p))
         gr = np.zeros(p)
+        self.last_jacobians = []
         for m, run in enumerate(runs):
             Ja, Jo, gS = self.jacobian(theta, m, run)
             ix = np.asarray(self.prob.idx[m])
             SJ = np.einsum("nij,njp->nip", run["Si"], Ja)
+            self.last_jacobians.append((SJ, Jo))
             Nm = np.einsum("nip,niq->pq", Ja, SJ)
             gm = np.einsum("nip,ni->p", SJ, run["E"]) + gS
             for i, o in enumerate(self.mans[m].others):
@@ -822,7 +867,11 @@ def _fit(maneuvers: Sequence[Maneuver | TimeHistory], aircraft: Aircraft, opt: A
                                   "threshold": opt.determinability * info.plausible, "direction": cond}))
         return failed("parameters not identifiable from these data (scaled information-matrix condition number "
                       f"{cond:.3g}; weakest combination involves {', '.join(prob.names[i] for i in weakest)})", theta)
-    cov = ((vec / lam) @ vec.T) / np.outer(d, d)
+    cov_w = ((vec / lam) @ vec.T) / np.outer(d, d)
+    cov = cov_w
+    if opt.input_noise and opt.input_noise_draws > 0:
+        cov = cov_w + fp.input_noise_covariance(theta, runs, cov_w, opt.input_noise_draws)
+    std_w = np.sqrt(np.diag(cov_w))
     std = np.sqrt(np.abs(np.diag(cov)))
     corr = cov / np.outer(std, std)
     fit: dict[str, dict[str, dict[str, float]]] = {}
@@ -864,7 +913,7 @@ def _fit(maneuvers: Sequence[Maneuver | TimeHistory], aircraft: Aircraft, opt: A
     if comps:
         notes.append("filter error: gust std " + ", ".join(f"{w} {v:.3f} m/s" for w, v in fi["gust_sigma"].items())
                      + f" (correlation time {fp.T:g} s" + (", estimated)" if estimate_gust else ", held)"))
-    cal = _oe.Calibration(True, msg, tuple(ids), block or "", names, theta, std, std, corr, held,
+    cal = _oe.Calibration(True, msg, tuple(ids), block or "", names, theta, std, std_w, corr, held,
                           {o: float(np.sqrt(v)) for o, v in fp.R.items()}, fit, fp.nfev, float(cost), tuple(notes),
                           opts_dict, profiles, method="filter-error", filter=fi)
     log.info("%s", cal.summary())
