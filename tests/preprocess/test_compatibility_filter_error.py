@@ -121,3 +121,49 @@ def test_bad_input_is_named(flights) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(DataError, match="LON.*beta_vane.*no valid samples"):
         calibrate([Maneuver(ManeuverMeta("LON", aircraft="testjet", block="B1"), bad)], ac,
                   CompatibilityOptions(method="filter-error"))
+
+
+def test_unidentifiable_block_fails_with_the_reason(flights) -> None:  # type: ignore[no-untyped-def]
+    """A condition-number limit no block can meet: success False, the reason, NaN statistics."""
+    ac, pre = flights
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        cal = calibrate(pre, ac, CompatibilityOptions(method="filter-error", max_condition=1.0, hold_undetermined=False,
+                                                      input_noise=False, noise_iterations=1,
+                                                      estimate_gust_sigma=False), block="B1")
+    assert not cal.success and "not identifiable" in cal.message and cal.status == "failed"
+    assert np.all(np.isnan(cal.std)) and cal.method == "filter-error"
+
+
+def test_cli_calibrate_method_filter_error(flights, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """``aerofit calibrate --method filter-error``: the records say the method and carry the filter
+    statistics; the corrected revision carries the smoothed gust wind."""
+    import json
+
+    from test_commands import AIRCRAFT_TOML
+
+    from aerofit.cli import main
+    from aerofit.store.database import Database
+
+    ac_file = tmp_path / "testjet.toml"
+    ac_file.write_text(AIRCRAFT_TOML)
+    rng = np.random.default_rng(11)
+    with Database.init(tmp_path / "db") as db:
+        db.save_aircraft(ac_file)
+        ac = db.aircraft("testjet")
+        for name, fl, T, wind in _flights()[1:]:
+            m = measure(truth(fl, np.arange(0, T, 0.02), wind=wind), ac, ERRORS, rng, maneuver_id=name)
+            db.import_maneuver(m.meta, m.data)
+        db.define_group("B1", {"block": "B1"})
+    out = tmp_path / "out.json"
+    assert main(["--db", str(tmp_path / "db"), "-q", "preprocess", "--group", "B1"]) == 0
+    rc = main(["--db", str(tmp_path / "db"), "-q", "calibrate", "--group", "B1", "--method", "filter-error",
+               "--no-input-noise", "--json", str(out)])
+    res = json.loads(out.read_text())
+    assert rc == 0, res
+    assert res["options"]["method"] == "filter-error"
+    (blk,) = res["blocks"]
+    assert blk["success"] and blk["method"] == "filter-error" and set(blk["filter"]["gust_sigma"]) == {"w_n", "w_e", "w_d"}
+    with Database.open(tmp_path / "db") as db:
+        th = db.maneuver("LAT", "calibrate").data
+        assert np.ptp(np.asarray(th["wind_e"])) > 0.1  # the smoothed gust, not a constant wind
