@@ -83,14 +83,18 @@ def test_gusts_bias_output_error_but_not_filter_error(flights) -> None:  # type:
         for o, st in stats.items():
             assert abs(st["lag1_autocorrelation"]) < 0.2 and 0.8 < st["normalized_rms"] < 1.2, (o, st)
     assert 0.0 < fe.filter["kc_max"] <= 1.0
+    assert fe.filter["gust_time_constant"] == {"TURN": 30.0, "LON": 30.0, "LAT": 30.0}
 
 
 def test_smoothed_gust_reaches_the_corrected_records_and_round_trips(flights) -> None:  # type: ignore[no-untyped-def]
     ac, pre = flights
+    # the correlation time from a scale length: 1830 m at about 61 m/s is the gusts' 30 s
     fe = calibrate(pre, ac, CompatibilityOptions(estimate=(*CHECKED, "w_n", "w_e"), method="filter-error",
-                                                 gust_time_constant=30.0, noise_iterations=2, estimate_gust_sigma=False),
+                                                 gust_scale_length=1830.0, noise_iterations=2, estimate_gust_sigma=False),
                    block="B1")
     assert fe.success, fe.message
+    for th in pre:
+        assert fe.filter["gust_time_constant"][th.name] == pytest.approx(1830.0 / np.nanmean(th["V"]), rel=1e-12)
     back = Calibration.from_dict(fe.to_dict())
     assert back.method == "filter-error" and back.filter["gust_sigma"] == fe.filter["gust_sigma"]
     t = np.asarray(pre[2].t)
@@ -105,7 +109,8 @@ def test_smoothed_gust_reaches_the_corrected_records_and_round_trips(flights) ->
     u = np.array([-np.sin(2.0), np.cos(2.0), 0.0])
     err = (W - tr.wind) @ u
     assert np.sqrt(np.mean(err**2)) < 0.3 * np.sqrt(np.mean(((tr.wind - W0) @ u) ** 2))
-    opt = CompatibilityOptions(method="filter-error", gust_components=("w_e",), gust_time_constant=8.0)
+    opt = CompatibilityOptions(method="filter-error", gust_components=("w_e",), gust_time_constant=8.0,
+                               gust_scale_length=533.0)
     assert CompatibilityOptions.from_dict(opt.to_dict()) == opt
 
 

@@ -91,6 +91,10 @@ noise on the measured inputs, which output error otherwise ignores (the gyro noi
 into an attitude random walk that biases the gyro-bias estimates well beyond the
 conventional bound): propagated through the linearised estimator by Monte-Carlo draws.
 
+Filter error (option ``method = "filter-error"``, :mod:`.compatibility_filter`): the same model
+and parameters, the gust a Gauss–Markov state of an extended Kalman filter, estimated by maximum
+likelihood on its innovations; with no process noise it is this output-error fit.
+
 The solver is pluggable: any callable ``solver(fun, x0, jac, *, x_scale, max_nfev)`` returning
 an object with ``x``, ``success`` and ``message`` (``nfev`` optional), the protocol of
 :mod:`aerofit.estimate.solvers.lm`.  The default, :func:`~aerofit.estimate.solvers.lm.normal_solver`,
@@ -249,6 +253,9 @@ class CompatibilityOptions:
             error is then output error).
         gust_time_constant : correlation time [s] of the first-order Gauss–Markov gust, about the
             Dryden scale length over the airspeed.
+        gust_scale_length : with a length [m], each maneuver's correlation time is this length over
+            its mean measured airspeed (frozen turbulence, Dryden ``L/V``) instead of
+            *gust_time_constant*.
         estimate_gust_sigma : estimate the gust intensities (EM step on the smoothed gust between
             the Gauss–Newton runs, like the noise levels); off: *gust_sigma* held.
 
@@ -369,6 +376,7 @@ class CompatibilityOptions:
     gust_components: tuple[str, ...] = ("w_n", "w_e", "w_d")
     gust_sigma: float = 0.3
     gust_time_constant: float = 5.0
+    gust_scale_length: float | None = None
     estimate_gust_sigma: bool = True
 
     def __post_init__(self) -> None:
@@ -382,6 +390,10 @@ class CompatibilityOptions:
         if not (np.isfinite(self.gust_time_constant) and self.gust_time_constant > 0):
             raise SchemaError(f"compatibility option gust_time_constant must be a positive number, got "
                               f"{self.gust_time_constant!r}")
+        if self.gust_scale_length is not None and not (np.isfinite(self.gust_scale_length)
+                                                       and self.gust_scale_length > 0):
+            raise SchemaError(f"compatibility option gust_scale_length must be a positive length [m] or absent, got "
+                              f"{self.gust_scale_length!r}")
         if not (np.isfinite(self.gust_sigma) and self.gust_sigma >= 0):
             raise SchemaError(f"compatibility option gust_sigma must be a number >= 0, got {self.gust_sigma!r}")
         if self.gust_sigma == 0 and self.estimate_gust_sigma and self.gust_components:

@@ -19,7 +19,8 @@ Model
         g_{k+1} = φ g_k + w_k,   φ = exp(−Δt/T),   var(w_k) = σ²(1 − φ²),
 
     stationary with standard deviation ``σ`` (the gust intensity, per component) and correlation
-    time ``T`` (option ``gust_time_constant``, about the Dryden ``L/V``).  The initial gust of
+    time ``T`` (option ``gust_time_constant``, or ``gust_scale_length`` over each maneuver's mean
+    airspeed: Dryden's ``L/V`` for frozen turbulence).  The initial gust of
     each maneuver is drawn from the stationary distribution (``P₀ = σ²``).  The sensor-error
     model and the outputs are those of output error (``V alpha_vane beta_vane phi theta psi vn
     ve vd h``), measured ``z = y + v`` with white noise of covariance ``R`` (diagonal).
@@ -355,6 +356,7 @@ class _Maneuver:
     Z: np.ndarray  # (n, 3) air data fitted (NaN: missing or not fitted)
     roff: np.ndarray  # (3, n, 3) pitot, α vane, β vane offsets
     others: list[str]  # the fitted outputs that do not see the gust
+    T: float = 5.0  # gust correlation time [s]
 
 
 def _inputs(prep: Any, P: Mapping[str, float]) -> tuple[np.ndarray, np.ndarray]:
@@ -414,10 +416,9 @@ def _sensor(P: Mapping[str, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]
 class _FilterProblem:
     """The filter-error problem of one block (bookkeeping of :class:`.compatibility._Problem`)."""
 
-    def __init__(self, prob: Any, mans: list[_Maneuver], T: float, sig2: np.ndarray, g: float) -> None:
+    def __init__(self, prob: Any, mans: list[_Maneuver], sig2: np.ndarray, g: float) -> None:
         self.prob = prob
         self.mans = mans
-        self.T = float(T)
         self.sig2 = np.asarray(sig2, dtype=float)
         self.g = float(g)
         self.R = {o: _oe._SIGMA0[o] ** 2 for o in prob.outputs}
@@ -452,7 +453,7 @@ class _FilterProblem:
                 if man.others:
                     dEo[k] = _other_residuals(dataclasses.replace(man, prep=pn), P, self.g) - run["Eo"]
             sc, bi, wm = (np.tile(a, (draws, 1)) for a in _sensor(P))
-            E, _ = _ekf_batch(p.t, Xb, man.roff, man.Z, self._Rv(), sc, bi, wm, self.T, self.sig2, run["E"])
+            E, _ = _ekf_batch(p.t, Xb, man.roff, man.Z, self._Rv(), sc, bi, wm, man.T, self.sig2, run["E"])
             self.nfev += draws
             ix = np.asarray(self.prob.idx[m])
             g = np.einsum("nip,kni->pk", SJ, E - run["E"][None])
@@ -476,7 +477,7 @@ class _FilterProblem:
         X = self._state(m, P)
         scale, bias, Wm = _sensor(P)
         E, Si, ld, K, H, gm, gp, Pm, Pp, kc = _ekf(man.prep.t, X, man.roff, man.Z, self._Rv(), scale, bias, Wm,
-                                                     self.T, self.sig2)
+                                                     man.T, self.sig2)
         Eo = _other_residuals(man, P, self.g)
         self.nfev += 1
         wo = np.array([1.0 / self.R[o] for o in man.others])
@@ -533,7 +534,7 @@ class _FilterProblem:
             touches_others = moves or (key.startswith("b_") and key not in ("b_V", "b_alpha", "b_beta")) or (
                 key.startswith("tau_") and key[4:] not in AIR)
             Eo[c + 1] = _other_residuals(man, P2, self.g) if touches_others and man.others else run["Eo"]
-        E, L = _ekf_batch(prep.t, Xb, man.roff, man.Z, self._Rv(), sc, bi, wm, self.T, self.sig2, run["E"])
+        E, L = _ekf_batch(prep.t, Xb, man.roff, man.Z, self._Rv(), sc, bi, wm, man.T, self.sig2, run["E"])
         self.nfev += B
         Ja = np.moveaxis((E[1:] - E[:1]) / hs[:, None, None], 0, 2)
         Jo = np.moveaxis((Eo[1:] - Eo[:1]) / hs[:, None, None], 0, 2)
@@ -782,7 +783,15 @@ def _fit(maneuvers: Sequence[Maneuver | TimeHistory], aircraft: Aircraft, opt: A
     if opt.gust_components and not air_present:
         notes.append("no gust states: no air-data output (V, alpha_vane, beta_vane) sees the wind")
     sig2 = np.array([opt.gust_sigma**2 if w in comps else 0.0 for w in _WIND])
-    fp = _FilterProblem(prob, mans, opt.gust_time_constant, sig2, opt.g)
+    for man in mans:
+        man.T = float(opt.gust_time_constant)
+        if opt.gust_scale_length is not None:
+            if "V" in man.prep.z and np.any(np.isfinite(man.prep.z["V"])):
+                man.T = float(opt.gust_scale_length / np.nanmean(man.prep.z["V"]))
+            else:
+                notes.append(f"{man.prep.id}: no airspeed for the gust correlation time gust_scale_length / V: "
+                             f"gust_time_constant {opt.gust_time_constant:g} s used")
+    fp = _FilterProblem(prob, mans, sig2, opt.g)
     P0 = {**{k: 0.0 for k in _oe.SENSOR_PARAMETERS}, **held, **{k: float(opt.initial.get(k, 0.0)) for k in estimate}}
     x0 = []
     for n in prob.names:
@@ -798,7 +807,8 @@ def _fit(maneuvers: Sequence[Maneuver | TimeHistory], aircraft: Aircraft, opt: A
     estimate_gust = bool(opt.estimate_gust_sigma and comps and opt.gust_sigma > 0)
 
     def filter_info(extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
-        return {"method": "filter-error", "gust_components": list(comps), "gust_time_constant": fp.T,
+        return {"method": "filter-error", "gust_components": list(comps),
+                "gust_time_constant": {man.prep.id: man.T for man in mans},
                 "gust_sigma": {w: float(np.sqrt(fp.sig2[i])) for i, w in enumerate(_WIND) if w in comps},
                 "gust_sigma_estimated": estimate_gust, "R_std": {o: float(np.sqrt(v)) for o, v in fp.R.items()},
                 **(extra or {})}
@@ -825,7 +835,7 @@ def _fit(maneuvers: Sequence[Maneuver | TimeHistory], aircraft: Aircraft, opt: A
         counts = {o: 0 for o in outputs}
         for m, run in enumerate(runs):
             man = mans[m]
-            gs, Ps = _rts(man.prep.t, run["gm"], run["gp"], run["Pm"], run["Pp"], fp.T)
+            gs, Ps = _rts(man.prep.t, run["gm"], run["gp"], run["Pm"], run["Pp"], man.T)
             scale, bias, Wm = _sensor(run["P"])
             res, var = _smoothed_air(run["X"], man.roff, man.Z, scale, bias, Wm, gs, Ps)
             for c, o in enumerate(AIR):
@@ -902,7 +912,7 @@ def _fit(maneuvers: Sequence[Maneuver | TimeHistory], aircraft: Aircraft, opt: A
             fit[p.id][o] = {"rms": float(np.sqrt(np.mean(e**2))), "mean": float(np.mean(e)),
                             "rms_measured": float(np.std(p.z[o][ok_o]))}
         if comps:
-            gs, Ps = _rts(p.t, run["gm"], run["gp"], run["Pm"], run["Pp"], fp.T)
+            gs, Ps = _rts(p.t, run["gm"], run["gp"], run["Pm"], run["Pp"], man.T)
             t = np.asarray(p.t, dtype=float)
             knots = np.concatenate([[t[0]], t, [t[-1]]])
             profiles[p.id] = {"degree": 1, "knots": [float(v) for v in knots], "components": {
@@ -912,7 +922,9 @@ def _fit(maneuvers: Sequence[Maneuver | TimeHistory], aircraft: Aircraft, opt: A
     fi = filter_info({"kc_max": kc, "condition": cond, "innovations": innov})
     if comps:
         notes.append("filter error: gust std " + ", ".join(f"{w} {v:.3f} m/s" for w, v in fi["gust_sigma"].items())
-                     + f" (correlation time {fp.T:g} s" + (", estimated)" if estimate_gust else ", held)"))
+                     + (" (estimated" if estimate_gust else " (held") + "; correlation time "
+                     + (f"{opt.gust_scale_length:g} m / mean airspeed: " if opt.gust_scale_length else "")
+                     + ", ".join(f"{m.prep.id} {m.T:.3g} s" for m in mans) + ")")
     cal = _oe.Calibration(True, msg, tuple(ids), block or "", names, theta, std, std_w, corr, held,
                           {o: float(np.sqrt(v)) for o, v in fp.R.items()}, fit, fp.nfev, float(cost), tuple(notes),
                           opts_dict, profiles, method="filter-error", filter=fi)
