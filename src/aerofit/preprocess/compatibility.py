@@ -256,8 +256,8 @@ class CompatibilityOptions:
         gust_scale_length : with a length [m], each maneuver's correlation time is this length over
             its mean measured airspeed (frozen turbulence, Dryden ``L/V``) instead of
             *gust_time_constant*.
-        estimate_gust_sigma : estimate the gust intensities (EM step on the smoothed gust between
-            the Gauss–Newton runs, like the noise levels); off: *gust_sigma* held.
+        estimate_gust_sigma : estimate the gust intensities (maximum-likelihood Newton steps between
+            the Gauss–Newton runs, like the noise levels' relaxation); off: *gust_sigma* held.
 
     What is estimated
         estimate : sensor parameters to estimate (names in :data:`SENSOR_PARAMETERS`); parameters
@@ -397,8 +397,8 @@ class CompatibilityOptions:
         if not (np.isfinite(self.gust_sigma) and self.gust_sigma >= 0):
             raise SchemaError(f"compatibility option gust_sigma must be a number >= 0, got {self.gust_sigma!r}")
         if self.gust_sigma == 0 and self.estimate_gust_sigma and self.gust_components:
-            raise SchemaError("compatibility option gust_sigma = 0 cannot be estimated (EM keeps a zero intensity "
-                              "at zero): give a positive starting value, or set estimate_gust_sigma = false")
+            raise SchemaError("compatibility option gust_sigma = 0 cannot be estimated (the steps are in ln σ): give "
+                              "a positive starting value, or set estimate_gust_sigma = false")
         for w in self.wind_variation:
             if w not in _WIND:
                 raise SchemaError(f"unknown wind_variation component {w!r}{suggest(w, _WIND)}; allowed: {list(_WIND)}")

@@ -51,25 +51,32 @@ Estimation (the filter error method)
 
         J(θ) = ½ Σ_k (ε_kᵀ S_k⁻¹ ε_k + ln det S_k),   S_k = H_k P_k|k−1 H_kᵀ + R,
 
-    by Levenberg–Marquardt-damped Gauss–Newton.  The sensitivities ``∂ε/∂θ`` are forward
-    differences through the filter with the gains ``K_k`` and ``S_k`` of the nominal run held
-    (the book's approximation: the gain's own sensitivity is neglected, ch. 5.5), computed for
-    all perturbed parameter vectors of a maneuver in one batched pass of the compiled filter;
-    ``R`` and the gust intensities ``σ`` are held during a Gauss–Newton run and re-estimated
-    between runs (relaxation), by the EM step on the RTS-smoothed gust:
+    by Levenberg–Marquardt-damped Gauss–Newton (Fisher scoring): steps ``(M + λ diag M) δ = −∇J``
+    with the Fisher information of Gaussian innovations,
+    ``M = Σ (∂ε/∂θ)ᵀ S⁻¹ (∂ε/∂θ) + ½ Σ tr(S⁻¹ ∂ᵢS S⁻¹ ∂ⱼS)`` (the second term: the scale factors
+    and attitudes move the gust's share of the innovation covariance).  The sensitivities ``∂ε/∂θ`` are forward
+    differences through the whole filter (gains and innovation covariances recomputed for each
+    perturbed parameter vector), all perturbations of a maneuver in one batched pass of the
+    compiled filter; the gradient is ``Σ (∂ε/∂θ)ᵀ S⁻¹ ε`` plus the part through ``S``,
+    ``½ Σ ∂(ln det S + εᵀS⁻¹ε)|_ε``, differenced with the innovations held (a forward difference of
+    the whole cost puts its truncation error into the gradient, where near the optimum it is
+    not small against the gradient itself).  ``R`` and the gust
+    intensities ``σ`` are held during a Gauss–Newton run and re-estimated between runs
+    (relaxation): ``R`` by the EM step on the RTS-smoothed gust,
 
         R_jj = mean_k [(z_k − y(x_k, W̄ + ĝ_k|N))_j² + (H_k P_k|N H_kᵀ)_jj]
-        σ² = [E g₀² + Σ_k E(g_{k+1} − φ g_k)² / (1 − φ²)] / N
 
-    (Shumway & Stoffer 1982, with the lag-one smoothed covariance).  The book's constraint on
-    the gain, ``diag(K C) ≤ 1``, keeps the measurement-noise covariance implied by an
+    (Shumway & Stoffer 1982), ``σ`` by Newton steps on ``ln σ`` per component for the
+    likelihood itself, its slope and curvature by central differences through the filter (the
+    EM step for ``σ`` creeps: where the records are a few correlation times long the smoothed
+    gust hardly informs the increments' variance).  The book's constraint on the gain,
+    ``diag(K C) ≤ 1``, keeps the measurement-noise covariance implied by an
     estimated *innovation* covariance positive; here the measurement-noise covariance ``R``
     itself is estimated (floored at :data:`.compatibility._SIGMA_MIN`), so the implied one is
     positive by construction and ``K C = P Hᵀ S⁻¹ H`` has eigenvalues in [0, 1).  The largest
     diagonal element over the record is reported (``Calibration.filter["kc_max"]``).
 
-    Standard errors are the Cramér–Rao bound of the filter-error information matrix
-    ``Σ (∂ε/∂θ)ᵀ S⁻¹ (∂ε/∂θ)`` (the innovations of a correct model are white, so no
+    Standard errors are the Cramér–Rao bound of that information matrix (the innovations of a correct model are white, so no
     coloured-residual correction is applied; ``Calibration.std_white``), plus, with the option
     ``input_noise``, the contribution of the accelerometer and gyro noise, which the filter
     treats as exact inputs (the gyro noise integrates into an attitude random walk that no
@@ -286,25 +293,31 @@ def _ekf(t: np.ndarray, X: np.ndarray, roff: np.ndarray, Z: np.ndarray, Rv: np.n
 @njit(cache=True)
 def _ekf_batch(t: np.ndarray, X: np.ndarray, roff: np.ndarray, Z: np.ndarray, Rv: np.ndarray, scale: np.ndarray,
                bias: np.ndarray, Wm: np.ndarray, T: float, sig2: np.ndarray,
-               E0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+               E0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`_ekf` for a batch of kinematic histories X (B, 3, n, 10) and sensor errors scale,
     bias, Wm (B, 3), gains recomputed for each: innovations (B, n, 3) and, per sample, the
     terms of the negative log-likelihood that depend on the innovation covariance,
     ``ε₀ᵀS⁻¹ε₀ + ln det S`` with the nominal innovations *E0* (n, 3) (B, n): differenced
-    against the nominal run they give the gradient's ``∂S`` part."""
+    against the nominal run they give the gradient's ``∂S`` part; and the innovation
+    covariances S (B, n, 3, 3)."""
     B = X.shape[0]
     E = np.zeros((B, t.size, 3))
     L = np.zeros((B, t.size))
+    Sb = np.zeros((B, t.size, 3, 3))
+    Sv = np.zeros((3, 3))
     for b in range(B):
         e, Si, ld, _, _, _, _, _, _, _ = _ekf(t, X[b], roff, Z, Rv, scale[b], bias[b], Wm[b], T, sig2)
         E[b] = e
+        for k in range(t.size):
+            _inv3(Si[k], Sv)
+            Sb[b, k] = Sv
         for k in range(t.size):
             q = ld[k]
             for i in range(3):
                 for j in range(3):
                     q += E0[k, i] * Si[k, i, j] * E0[k, j]
             L[b, k] = q
-    return E, L
+    return E, L, Sb
 
 
 @njit(cache=True)
@@ -453,7 +466,7 @@ class _FilterProblem:
                 if man.others:
                     dEo[k] = _other_residuals(dataclasses.replace(man, prep=pn), P, self.g) - run["Eo"]
             sc, bi, wm = (np.tile(a, (draws, 1)) for a in _sensor(P))
-            E, _ = _ekf_batch(p.t, Xb, man.roff, man.Z, self._Rv(), sc, bi, wm, man.T, self.sig2, run["E"])
+            E, _, _ = _ekf_batch(p.t, Xb, man.roff, man.Z, self._Rv(), sc, bi, wm, man.T, self.sig2, run["E"])
             self.nfev += draws
             ix = np.asarray(self.prob.idx[m])
             g = np.einsum("nip,kni->pk", SJ, E - run["E"][None])
@@ -491,12 +504,13 @@ class _FilterProblem:
         return float(sum(r["cost"] for r in runs)), runs
 
     def jacobian(self, theta: np.ndarray, m: int,
-                 run: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 run: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Forward-difference sensitivities of maneuver *m*'s innovations through the whole
         filter (gains and innovation covariances recomputed): (n, 3, p_m) for the air data,
-        (n, len(others), p_m) for the other outputs, and the gradient of the air data's
-        negative log-likelihood (p_m,); all perturbed parameter vectors through the compiled
-        filter in one batch.  The gradient is ``JᵀS⁻¹ε`` (analytic in J: its truncation error
+        (n, len(others), p_m) for the other outputs, the gradient of the air data's negative
+        log-likelihood (p_m,) and the information carried by the innovation covariance,
+        ``½ Σ tr(S⁻¹∂ᵢS S⁻¹∂ⱼS)`` (p_m, p_m); all perturbed parameter vectors through the
+        compiled filter in one batch.  The gradient is ``JᵀS⁻¹ε`` (analytic in J: its truncation error
         then only scales the noise) plus ``½ Σ ∂(ln det S + ε₀ᵀS⁻¹ε₀)``, differenced with ε held."""
         man = self.mans[m]
         prep = man.prep
@@ -534,14 +548,18 @@ class _FilterProblem:
             touches_others = moves or (key.startswith("b_") and key not in ("b_V", "b_alpha", "b_beta")) or (
                 key.startswith("tau_") and key[4:] not in AIR)
             Eo[c + 1] = _other_residuals(man, P2, self.g) if touches_others and man.others else run["Eo"]
-        E, L = _ekf_batch(prep.t, Xb, man.roff, man.Z, self._Rv(), sc, bi, wm, man.T, self.sig2, run["E"])
+        E, L, Sb = _ekf_batch(prep.t, Xb, man.roff, man.Z, self._Rv(), sc, bi, wm, man.T, self.sig2, run["E"])
         self.nfev += B
         Ja = np.moveaxis((E[1:] - E[:1]) / hs[:, None, None], 0, 2)
         Jo = np.moveaxis((Eo[1:] - Eo[:1]) / hs[:, None, None], 0, 2)
-        return Ja, Jo, 0.5 * np.sum(L[1:] - L[:1], axis=1) / hs
+        # Fisher information of the innovation covariance, ½ Σ tr(S⁻¹∂ᵢS S⁻¹∂ⱼS)
+        D = np.einsum("nab,pnbc->pnac", run["Si"], (Sb[1:] - Sb[:1]) / hs[:, None, None, None])
+        D1 = D.reshape(len(keys), -1)
+        FS = 0.5 * D1 @ np.swapaxes(D, 2, 3).reshape(len(keys), -1).T
+        return Ja, Jo, 0.5 * np.sum(L[1:] - L[:1], axis=1) / hs, 0.5 * (FS + FS.T)
 
     def normal(self, theta: np.ndarray, runs: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
-        """Gauss–Newton information matrix ``Σ JᵀS⁻¹J`` (J = ∂ε/∂θ) and the gradient of the
+        """Fisher information ``Σ JᵀS⁻¹J + ½ Σ tr(S⁻¹∂ᵢS S⁻¹∂ⱼS)`` (J = ∂ε/∂θ) and the gradient of the
         negative log-likelihood (forward differences of the filter's cost for the air data,
         ``Σ JᵀR⁻¹ε`` for the other outputs)."""
         p = theta.size
@@ -549,11 +567,11 @@ class _FilterProblem:
         gr = np.zeros(p)
         self.last_jacobians = []
         for m, run in enumerate(runs):
-            Ja, Jo, gS = self.jacobian(theta, m, run)
+            Ja, Jo, gS, FS = self.jacobian(theta, m, run)
             ix = np.asarray(self.prob.idx[m])
             SJ = np.einsum("nij,njp->nip", run["Si"], Ja)
             self.last_jacobians.append((SJ, Jo))
-            Nm = np.einsum("nip,niq->pq", Ja, SJ)
+            Nm = np.einsum("nip,niq->pq", Ja, SJ) + FS
             gm = np.einsum("nip,ni->p", SJ, run["E"]) + gS
             for i, o in enumerate(self.mans[m].others):
                 w = 1.0 / self.R[o]
@@ -569,10 +587,12 @@ def _solve(fp: _FilterProblem, theta: np.ndarray, max_iter: int) -> tuple[np.nda
     ``(M + λ diag M) δ = −∇J`` with the information matrix ``M = Σ JᵀS⁻¹J`` and the gradient of
     the negative log-likelihood, accepted when the cost decreases; stops when the full step is
     below 1e-4 standard errors in every parameter, or below 0.1 of them when the cost no longer
-    decreases by 1e-7.  Returns the EKF runs at the solution."""
+    decreases by 1e-7, or below 0.01 of them when it decreased by less than 1e-5 over five
+    iterations.  Returns the EKF runs at the solution."""
     cost, runs = fp.cost(theta)
     lam = 1e-6
     it = 0
+    history = [cost]
     for it in range(max_iter):
         N, gr = fp.normal(theta, runs)
         d = np.sqrt(np.maximum(np.diag(N), 1e-300))
@@ -584,6 +604,11 @@ def _solve(fp: _FilterProblem, theta: np.ndarray, max_iter: int) -> tuple[np.nda
         full = -(cov_s @ (gr / d)) / d
         sd = np.sqrt(np.maximum(np.diag(cov_s), 0.0)) / d
         small = float(np.max(np.abs(full) / np.maximum(sd, 1e-300)))
+        history.append(cost)
+        # linear convergence in a direction the information matrix models poorly: the cost has
+        # stopped moving (1e-5 over five iterations) and the step is a hundredth of a σ
+        if small < 1e-2 and len(history) > 5 and history[-6] - cost < 1e-5:
+            break
         log.debug("filter error: iteration %d, cost %.12g, step %.3g sigma (%s)", it, cost, small,
                   fp.prob.names[int(np.argmax(np.abs(full) / np.maximum(sd, 1e-300)))])
         if small < 1e-4:
@@ -830,7 +855,7 @@ def _fit(maneuvers: Sequence[Maneuver | TimeHistory], aircraft: Aircraft, opt: A
             return failed(f"solver error: {exc}", theta)
         if not ok or not np.all(np.isfinite(theta)):
             return failed(msg, theta)
-        # relaxation: R and the gust intensity from the smoothed gust (EM step)
+        # relaxation: R from the smoothed gust (EM step), then the gust intensity (ML step)
         sums = {o: 0.0 for o in outputs}
         counts = {o: 0 for o in outputs}
         for m, run in enumerate(runs):
