@@ -186,8 +186,9 @@ def test_undetermined_parameters_are_held_as_in_output_error(flights) -> None:  
     ac, pre = flights
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        cal = calibrate([pre[1]], ac, CompatibilityOptions(method="filter-error", input_noise=False, determinability=0.15, noise_iterations=2,
-                                                           estimate=(*CHECKED, "w_n", "w_e")), block="B1")
+        opt = CompatibilityOptions(method="filter-error", input_noise=False, determinability=0.15, noise_iterations=2,
+                                   estimate=(*CHECKED, "w_n", "w_e"))
+        cal = calibrate([pre[1]], ac, opt, block="B1")
     assert cal.success, cal.message
     assert "b_V" in cal.undetermined and cal.held["b_V"] == 0.0 and "b_V" not in cal.names
     assert cal.undetermined["b_V"]["std"] > 0.45 and any(n.startswith("b_V held at 0") for n in cal.notes)
