@@ -1,4 +1,9 @@
-"""Filter error: maximum likelihood with process and measurement noise, on linear state-space models.
+"""Filter error: maximum likelihood with process and measurement noise.
+
+``nonlinear``  on aerofit's 6-DOF simulation: the Kalman filter on the simulator with gust
+               states, behind ``OutputErrorEstimator(method="filter-error")``
+
+Linear state-space models:
 
 ``model``      :class:`LinearModel`, the model as named derivatives in A, B, C, D (and biases),
                its exact discretization and simulation

@@ -38,11 +38,12 @@ The gain
     parameters is left out of theirs, the book's simplification).
 
 The estimation, by passes (the book's two-step relaxation, with the measurement noise direct)
-    1. noise step, parameters held: the process-noise intensities minimize the negative
-       log-likelihood ½ Σ εᵀR⁻¹ε + ½ N ln det R of the innovations (L-BFGS-B on their
-       logarithms, the gradient by central differences through the filter, all perturbations
-       in one batched run), then R_m = diag(R̂ − C P Cᵀ) from the innovations' covariance R̂
-       (floored at 1 % of R̂), repeated twice;
+    0. output error (zero gain) from the given values, the book's start;
+    1. noise step, parameters held: the process-noise intensities and the measurement-noise
+       variances minimize the negative log-likelihood ½ Σ εᵀR⁻¹ε + ½ N ln det R of the
+       innovations, by Fisher scoring in their logarithms (steps taken in the variances), the
+       gradient and the information matrix from central differences through the filter, all
+       perturbations in one batched run; R_m starts at R̂ − C P Cᵀ from the innovations;
     2. parameter step, gain held: the output-error machinery on the filter's predictions
        (:class:`~aerofit.estimate.output_error.estimator.OutputErrorEstimator`, its solver,
        its R relaxation, its batched sensitivities, started from the last pass's estimate);
@@ -609,7 +610,7 @@ def fit_filter_error_6dof(est: Any, model: Any, maneuvers: Sequence[Any], aircra
         if not res.success:
             message = f"the output-error start did not converge: {res.message}"
         z = np.concatenate([np.asarray(res.increment, float), np.asarray(res.nuisance, float)])
-        theta = _theta_of(res, prob, model2)
+        theta = _theta_of(res, prob)
         passes.append({"pass": 0, "process_noise": {s: 0.0 for s in pn}, "cost": float(res.cost),
                        "success": bool(res.success), "iterations": int(res.iterations)})
     R_m = _noise_floor(prob, M)
@@ -621,13 +622,13 @@ def fit_filter_error_6dof(est: Any, model: Any, maneuvers: Sequence[Any], aircra
         x0 = _x0_of(res, prob, M) if res is not None else None
         lin = [prob.linearize(theta, m, None if x0 is None else x0[m]) for m in range(M)]
         if pn and not fixed_zero:
-            sig, sig_std, R_m = _noise_step(prob, lin, theta, x0, sig, R_m, ny)
+            sig, sig_std, R_m = _noise_step(prob, lin, theta, x0, sig, R_m)
         filters = _filters(prob, lin, sig, R_m)
         prob.gains = [f.K for f in filters]
         old = None if res is None else (np.asarray(res.increment, float).copy(), np.asarray(res.std, float).copy())
         res = inner_est.fit_problem(prob, model2, start=z)
         z = np.concatenate([np.asarray(res.increment, float), np.asarray(res.nuisance, float)])
-        theta = _theta_of(res, prob, model2)
+        theta = _theta_of(res, prob)
         passes.append({"pass": it, "process_noise": dict(sig), "cost": float(res.cost), "success": bool(res.success),
                        "iterations": int(res.iterations)})
         log.info("filter error pass %d: process noise %s, cost %.6g", it, sig, res.cost)
@@ -665,7 +666,7 @@ def fit_filter_error_6dof(est: Any, model: Any, maneuvers: Sequence[Any], aircra
         "converged": bool(converged),
     }
     nuis_names = tuple(_bias_name(n) for n in res.nuisance_names)
-    status = res.status if res.success else res.status
+    status = res.status
     if res.success and not converged:
         status = "filter_not_converged"
     if not success:
@@ -723,7 +724,7 @@ def _bias_name(n: str) -> str:
     return "bias." + n[len("x0.bias_"):] if n.startswith("x0.bias_") else n
 
 
-def _x0_of(res: Any, prob: FilterErrorSimProblem, M: int) -> np.ndarray | None:
+def _x0_of(res: Any, prob: FilterErrorSimProblem, M: int) -> np.ndarray:
     """Per maneuver the full initial-state offsets (inner states and biases) of a result."""
     names = prob.initial_state_names
     out = np.zeros((M, len(names)))
@@ -735,7 +736,8 @@ def _x0_of(res: Any, prob: FilterErrorSimProblem, M: int) -> np.ndarray | None:
     return out
 
 
-def _theta_of(res: Any, prob: FilterErrorSimProblem, model2: Any) -> np.ndarray:
+def _theta_of(res: Any, prob: FilterErrorSimProblem) -> np.ndarray:
+    """The full parameter vector of a result (its corrected model's), else the start."""
     if res.model is not None:
         return np.asarray(res.model.theta, float)
     return prob.theta0
@@ -780,8 +782,8 @@ def _filters(prob: FilterErrorSimProblem, lin: Sequence[tuple[np.ndarray, np.nda
 
 
 def _noise_step(prob: FilterErrorSimProblem, lin: Sequence[tuple[np.ndarray, np.ndarray]], theta: np.ndarray,
-                x0: np.ndarray | None, sig: Mapping[str, float], R_m: np.ndarray,
-                ny: int) -> tuple[dict[str, float], dict[str, float], np.ndarray]:
+                x0: np.ndarray | None, sig: Mapping[str, float],
+                R_m: np.ndarray) -> tuple[dict[str, float], dict[str, float], np.ndarray]:
     """The process-noise intensities and the measurement-noise variances at fixed parameters
     (module docstring): Fisher scoring in their logarithms on the negative log-likelihood of
     the innovations.  The gradient and the information matrix
