@@ -17,6 +17,7 @@ truth in units of its standard error.  Usage::
 
     python benchmarks/filter_error_6dof.py [--axis lat|lon] [--gust markov|dryden] [--seed 0]
         [--gust-model dryden|first-order] [--T 30] [--dt 0.02] [--repeat 3]
+    python benchmarks/filter_error_6dof.py --db DIR/aerofit-db [--maneuver B2-07-rudder_3211]
 """
 
 from __future__ import annotations
@@ -84,7 +85,13 @@ def main() -> None:
     ap.add_argument("--T", type=float, default=30.0)
     ap.add_argument("--dt", type=float, default=0.02)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--db", type=Path, help="instead: a maneuver of a demo database (DIR/aerofit-db), fitted as the "
+                                            "pipeline's output-error stage fits it (Cn_beta, Cn_rs, Cn_dr of s3b-demo-ee)")
+    ap.add_argument("--maneuver", default="B2-07-rudder_3211", help="with --db: the maneuver")
     a = ap.parse_args()
+    if a.db is not None:
+        campaign_maneuver(a)
+        return
     cfg = AXES[a.axis]
     ac = Aircraft.from_dict(AIRCRAFT)
     man = make_maneuver(linear_model(), ac, cfg["controls"], cfg["outputs"], mid="bench", V=V0, h=H0, T=a.T, dt=a.dt,
@@ -121,6 +128,37 @@ def main() -> None:
         print(f"{method:13s} median {statistics.median(times[method]):7.2f} s  {res.status}, "
               f"{res.iterations} iterations, {res.n_trajectories} trajectories{extra}")
         print("   (value - truth)/std: " + ", ".join(f"{p} {v:+.1f}" for p, v in zip(cfg["params"], z, strict=True)))
+    ratio = statistics.median(times["filter-error"]) / statistics.median(times["output-error"])
+    print(f"filter error / output error time: {ratio:.1f}x (target <= 5x)")
+
+
+def campaign_maneuver(a: argparse.Namespace) -> None:
+    """One maneuver of a demo database by both methods, as the pipeline's stage sets them up."""
+    from aerofit.store.database import Database
+    from aerofit.workflow import load_model_record
+    from aerofit.workflow.stages.output_error import SIM_OPTIONS
+
+    with Database.open(a.db) as db:
+        model = load_model_record(db, "s3b-demo-ee")
+        ac = db.aircraft()
+        man = db.maneuver(a.maneuver, "reconstruct")
+    print(f"{a.maneuver} of {a.db}: {man.data.n} samples, Cn_beta Cn_rs Cn_dr of s3b-demo-ee, {SIM_OPTIONS}")
+    times: dict[str, list[float]] = {}
+    for method in ("output-error", "filter-error"):
+        est = OutputErrorEstimator(["Cn_beta", "Cn_rs", "Cn_dr"], ["beta", "p", "r", "phi", "ay"],
+                                   solver="gauss-newton", method=method)  # type: ignore[arg-type]
+        est.fit(model, [man], ac, **SIM_OPTIONS)  # warm-up
+        for _ in range(a.repeat):
+            t0 = time.perf_counter()
+            res = est.fit(model, [man], ac, **SIM_OPTIONS)
+            times.setdefault(method, []).append(time.perf_counter() - t0)
+        extra = ""
+        if res.filter_error:
+            extra = ", process noise " + ", ".join(f"{k} {v['value']:.3f}±{v['std']:.3f}"
+                                                   for k, v in res.filter_error["process_noise"].items())
+        print(f"{method:13s} median {statistics.median(times[method]):7.2f} s  {res.status}{extra}")
+        print("   " + ", ".join(f"{n} {v:+.4f}±{sd:.4f}" for n, v, sd in
+                                zip(res.parameter_names, res.base + res.increment, res.std_colored, strict=True)))
     ratio = statistics.median(times["filter-error"]) / statistics.median(times["output-error"])
     print(f"filter error / output error time: {ratio:.1f}x (target <= 5x)")
 
