@@ -174,3 +174,42 @@ def test_fit_oe_cli_by_filter_error(tmp_path, ac, fits, capsys):
     assert set(r["filter_error"]) >= {"process_noise", "measurement_noise_std", "maneuvers", "passes"}
     assert main([*args, "--process-noise", "v_g"]) == 1
     assert "add --method filter-error" in capsys.readouterr().err
+
+
+def test_longitudinal_filter_error_with_a_vertical_gust(ac):
+    """The longitudinal outputs α q θ a_z, the same Gauss–Markov process as the air mass's
+    vertical velocity (default process noise: w_g): output error beyond 3σ on two derivatives
+    of seed 0's record; filter error within 2σ on 11 of the 12 estimates of three records, the
+    last within 2.5σ."""
+    from test_output_error import LON_CONTROLS, LON_OUT, TRUTH
+
+    from aerofit.estimate.output_error.estimator import Correction
+
+    params = ("CL_alpha", "Cm_alpha", "Cm_q", "Cm_de")
+    truth = np.array([TRUTH[p][2] for p in params])
+    noise = {"alpha": 5e-4, "q": 5e-4, "theta": 5e-4, "az": 0.05}
+    zs, oe_off = [], []
+    for seed in range(3):
+        east = markov_gust(seed)
+
+        def vertical(t, east=east):
+            W = east(t)
+            return np.column_stack([W[:, 0], np.zeros(t.size), W[:, 1]])
+
+        man = make_maneuver(linear_model(), ac, LON_CONTROLS, LON_OUT, mid=f"lon{seed}", T=16.0, noise=noise,
+                            seed=50 + seed, mach=0.45, wind=vertical)
+        data = dict(man.data.channels)
+        for c in ("wind_n", "wind_e", "wind_d"):
+            data.pop(c)
+        man = Maneuver(man.meta, TimeHistory(man.data.t, data, name=man.id))
+        start = linear_model({p: 0.8 * TRUTH[p][2] for p in params}, name="start")
+        fits = [OutputErrorEstimator([Correction(p) for p in params], LON_OUT, solver="gauss-newton", method=m,
+                                     gust_model="first-order").fit(start, [man], ac)
+                for m in ("output-error", "filter-error")]
+        oe, fe = fits
+        assert fe.success and fe.filter_error["filter_states"][-1] == "w_g"
+        oe_off.append(int(np.sum(np.abs(oe.base + oe.increment - truth) > 3 * oe.std)))
+        zs.append((fe.base + fe.increment - truth) / fe.std)
+    z = np.abs(np.concatenate(zs))
+    assert oe_off[0] >= 2
+    assert np.sum(z <= 2.0) >= 11 and np.all(z <= 2.5), np.round(z, 2)
