@@ -1550,11 +1550,22 @@ def _calibrate(
     """:func:`_fit`, then (option ``hold_undetermined``) the undetermined parameters held one at
     a time, worst first, and the block refitted until every estimate is determined."""
     opt = options or CompatibilityOptions()
+    return hold_undetermined(lambda now, weak: _fit(maneuvers, aircraft, now, solver=solver, block=block, weak=weak),
+                             opt, block, "data compatibility")
+
+
+def hold_undetermined(fit: Callable[[CompatibilityOptions, list[tuple[str, dict[str, Any]]]], Calibration],
+                      opt: CompatibilityOptions, block: str | None, what: str) -> Calibration:
+    """``fit(options, weak)`` with *opt*, then (option ``hold_undetermined``) the undetermined
+    parameters held at zero one at a time, worst first, and the block refitted until every
+    estimate is determined; a fit that did not converge is warned of (*what* names the method).
+    *weak* receives, from a fit whose parameters are not identifiable, the parameter that
+    dominates the weakest direction.  Shared by both calibration methods."""
     held: dict[str, dict[str, Any]] = {}
     now = opt
     while True:
         weak: list[tuple[str, dict[str, Any]]] = []
-        cal = _fit(maneuvers, aircraft, now, solver=solver, block=block, weak=weak)
+        cal = fit(now, weak)
         if not opt.hold_undetermined:
             break
         found = undetermined_parameters(cal, opt.determinability) if cal.success else dict(weak)
@@ -1568,9 +1579,9 @@ def _calibrate(
                     block or cal.block or "-", why["reason"])
         now = _held_options(now, name)
     if not cal.success:  # (a fit the rule went on from is not reported: its successor is)
-        full = (f"data compatibility of block {cal.block or '-'} ({', '.join(cal.maneuvers)}) did not converge: "
+        full = (f"{what} of block {cal.block or '-'} ({', '.join(cal.maneuvers)}) did not converge: "
                 f"{cal.message}; data left uncorrected")
-        warnings.warn(full, RuntimeWarning, stacklevel=3)
+        warnings.warn(full, RuntimeWarning, stacklevel=4)
         log.warning(full)
     if not held:
         return cal
@@ -1579,21 +1590,29 @@ def _calibrate(
     return dataclasses.replace(cal, notes=(*cal.notes, *notes), options=opt.to_dict(), undetermined=held)
 
 
-def _fit(
-    maneuvers: Sequence[Maneuver | TimeHistory],
-    aircraft: Aircraft,
-    opt: CompatibilityOptions,
-    *,
-    solver: Solver | None,
-    block: str | None,
-    weak: list[tuple[str, dict[str, Any]]],
-) -> Calibration:
-    """One calibration with *opt*; when the parameters are not identifiable (condition number),
-    *weak* receives the parameter that dominates the weakest direction, if one does."""
-    solve = solver or normal_solver
+@dataclass
+class _Selection:
+    """What a block's calibration estimates, from its maneuvers and the options."""
+
+    preps: list[_Prepared]
+    block: str
+    outputs: list[str]
+    present: set[str]
+    estimate: list[str]
+    held: dict[str, float]
+    shared: list[str]
+    own: list[str]
+    ics: list[list[str]]
+
+
+def select_parameters(maneuvers: Sequence[Maneuver | TimeHistory], aircraft: Aircraft, opt: CompatibilityOptions,
+                      block: str | None, notes: list[str]) -> _Selection:
+    """The maneuvers prepared, the outputs present, and the parameters a calibration with *opt*
+    estimates (those the outputs can see: the others are left out with a note in *notes*), holds,
+    shares over the block or gives each maneuver, and each maneuver's initial states.  Shared by
+    both calibration methods."""
     if not maneuvers:
         raise SchemaError("calibrate needs at least one maneuver")
-    notes: list[str] = []
     preps = [_prepare(m, aircraft, opt, notes) for m in maneuvers]
     ids = [p.id for p in preps]
     if len(set(ids)) != len(ids):
@@ -1642,9 +1661,29 @@ def _fit(
     held.update({k: float(v) for k, v in opt.fixed.items() if k.startswith("tau_") and k not in estimate})
     shared = [n for n in estimate if n not in opt.per_maneuver]
     own = [n for n in estimate if n in opt.per_maneuver]
-    has_h = "h" in present
     ics = [[k for k in IC_PARAMETERS if (k != "h0" or ("h" in p.z)) and k not in p.held_ics
             and not (k == "psi0" and p.heading_from_track)] for p in preps]
+    return _Selection(preps, block, outputs, present, estimate, held, shared, own, ics)
+
+
+def _fit(
+    maneuvers: Sequence[Maneuver | TimeHistory],
+    aircraft: Aircraft,
+    opt: CompatibilityOptions,
+    *,
+    solver: Solver | None,
+    block: str | None,
+    weak: list[tuple[str, dict[str, Any]]],
+) -> Calibration:
+    """One calibration with *opt*; when the parameters are not identifiable (condition number),
+    *weak* receives the parameter that dominates the weakest direction, if one does."""
+    solve = solver or normal_solver
+    notes: list[str] = []
+    sel = select_parameters(maneuvers, aircraft, opt, block, notes)
+    preps, block, outputs, present = sel.preps, sel.block, sel.outputs, sel.present
+    estimate, held, shared, own, ics = sel.estimate, sel.held, sel.shared, sel.own, sel.ics
+    ids = [p.id for p in preps]
+    has_h = "h" in present
     wv: list[list[str]] = [[] for _ in preps]
     air_data = present & {"V", "alpha_vane", "beta_vane"}
     if opt.wind_variation and not air_data:

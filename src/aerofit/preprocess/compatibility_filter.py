@@ -99,7 +99,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import warnings
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -108,7 +107,7 @@ from numba import njit
 from threadpoolctl import threadpool_limits
 
 from ..aircraft import Aircraft
-from ..errors import DataError, SchemaError
+from ..errors import DataError
 from ..frames import euler_to_quat, wrap_angle
 from ..records import Maneuver, TimeHistory
 from . import _kinematics as _kin
@@ -705,95 +704,29 @@ def calibrate_filter_error(
     """
     opt = options or _oe.CompatibilityOptions(method="filter-error")
     with threadpool_limits(limits=1, user_api="blas"):
-        held: dict[str, dict[str, Any]] = {}
-        now = opt
-        while True:
-            weak: list[tuple[str, dict[str, Any]]] = []
-            cal = _fit(maneuvers, aircraft, now, block=block, weak=weak)
-            if not opt.hold_undetermined:
-                break
-            found = _oe.undetermined_parameters(cal, opt.determinability) if cal.success else dict(weak)
-            name = next((n for n in found if n in now.estimate or n[4:] in now.time_skew), None)
-            if name is None:
-                break
-            why = found[name]
-            why.pop("score", None)
-            held[name] = why
-            log.warning("%s not determined by the data of block %s (%s): held at 0, refitted", name,
-                        block or cal.block or "-", why["reason"])
-            now = _oe._held_options(now, name)
-    if not cal.success:
-        full = (f"data compatibility (filter error) of block {cal.block or '-'} ({', '.join(cal.maneuvers)}) did not "
-                f"converge: {cal.message}; data left uncorrected")
-        warnings.warn(full, RuntimeWarning, stacklevel=3)
-        log.warning(full)
-    if not held:
-        return cal
-    notes = [f"{n} held at 0: not determined by these maneuvers ({w['reason']}; estimate was "
-             f"{w['estimate']:.3g} ± {w['std']:.3g}); not applied" for n, w in held.items()]
-    return dataclasses.replace(cal, notes=(*cal.notes, *notes), options=opt.to_dict(), undetermined=held)
+        return _oe.hold_undetermined(lambda now, weak: _fit(maneuvers, aircraft, now, block=block, weak=weak), opt,
+                                     block, "data compatibility (filter error)")
 
 
 def _fit(maneuvers: Sequence[Maneuver | TimeHistory], aircraft: Aircraft, opt: Any, *, block: str | None,
          weak: list[tuple[str, dict[str, Any]]]) -> Any:
     """One filter-error calibration with *opt* (the parameter selection of output error)."""
-    if not maneuvers:
-        raise SchemaError("calibrate needs at least one maneuver")
     notes: list[str] = []
-    preps = [_oe._prepare(m, aircraft, opt, notes) for m in maneuvers]
+    sel = _oe.select_parameters(maneuvers, aircraft, opt, block, notes)
+    preps, block, outputs, present = sel.preps, sel.block, sel.outputs, sel.present
+    estimate, held, shared, own, ics = sel.estimate, sel.held, sel.shared, sel.own, sel.ics
     ids = [p.id for p in preps]
-    if len(set(ids)) != len(ids):
-        raise SchemaError(f"maneuver ids must be unique in one calibration, got {ids}")
-    if block is None:
-        block_names = {m.meta.block for m in maneuvers if isinstance(m, Maneuver)}
-        block = block_names.pop() if len(block_names) == 1 else ""
     for what, used in (("wind_variation (the gust is the filter's state)", opt.wind_variation),
                        ("instrumented (the filter models the gust instead)", opt.instrumented)):
         if used:
             notes.append(f"filter error: option {what.split(' ')[0]} ignored{what[len(what.split(' ')[0]):]}")
     for p in preps:
         p.instrument_bases = {}
-    outputs = [o for o in _oe.OUTPUTS if any(o in p.z for p in preps)]
-    if not outputs:
-        raise SchemaError("data compatibility needs at least one output channel among " + ", ".join(_oe.OUTPUTS))
-    present = set(outputs)
-    for p in preps:
         for o in p.z:
             if not np.any(np.isfinite(p.z[o])):
                 raise DataError(f"{p.id}: output channel {o!r} has no valid samples; leave it out of the option "
                                 "outputs or repair it")
-    if not set(_oe._GROUND) <= present and any(w in opt.estimate for w in _WIND):
-        notes.append("no ground-velocity channels (vn, ve, vd): the wind is not observable and is held at "
-                     f"{[opt.fixed.get(w, 0.0) for w in _WIND]} m/s")
-    no_input = {b: c for b, c in _oe._INPUT_BIASES.items() if all(c in p.zero_inputs for p in preps)}
-    track_only = all(p.heading_from_track for p in preps)
-    estimate = []
-    for n in opt.estimate:
-        info = _oe.parameter_info(n)
-        observable = set(_oe._GROUND) <= present if info.needs == _oe._GROUND else (
-            not info.needs or bool(set(info.needs) & present))
-        if n in no_input:
-            notes.append(f"{n} not estimated: no {no_input[n]} channel (taken as zero in longitudinal-only records)")
-            continue
-        if track_only and n in ("w_n", "w_e"):
-            continue
-        if not observable:
-            if n not in _WIND:
-                notes.append(f"{n} not estimated: no {'/'.join(info.needs)} output")
-            continue
-        estimate.append(n)
-    for o in opt.time_skew:
-        if o in present:
-            estimate.append(f"tau_{o}")
-        else:
-            notes.append(f"tau_{o} not estimated: no {o} output")
-    held = {k: float(opt.fixed.get(k, 0.0)) for k in _oe.SENSOR_PARAMETERS if k not in estimate}
-    held.update({k: float(v) for k, v in opt.fixed.items() if k.startswith("tau_") and k not in estimate})
-    shared = [n for n in estimate if n not in opt.per_maneuver]
-    own = [n for n in estimate if n in opt.per_maneuver]
     has_h = "h" in present
-    ics = [[k for k in _oe.IC_PARAMETERS if (k != "h0" or ("h" in p.z)) and k not in p.held_ics
-            and not (k == "psi0" and p.heading_from_track)] for p in preps]
     prob = _oe._Problem(preps, shared, own, ics, held, outputs, opt.g)
     mans = []
     for p in preps:
