@@ -210,6 +210,31 @@ JET_ERRORS = {  # the sensor errors the calibration is to find: (bias, scale fac
 }
 
 
+def start_twin_jet(fdm: Any) -> None:
+    """After the initial condition: both engines running at 70 % throttle, gear up."""
+    fdm["fcs/throttle-cmd-norm[0]"] = 0.7
+    fdm["fcs/throttle-cmd-norm[1]"] = 0.7
+    fdm["propulsion/set-running"] = -1
+    fdm["gear/gear-cmd-norm"] = 0.0
+    fdm["gear/gear-pos-norm"] = 0.0
+
+
+def twin_jet_programme(model: str, prefix: str, seed: int, **changes: Any) -> Programme:
+    """The jet examples' flight test: 15 000 ft at 250 kt, :func:`jet_maneuvers`, a nose boom, the
+    surfaces and the two engines' thrust recorded, :data:`JET_NOISE` and :data:`JET_ERRORS`, JSBSim's
+    MIL-F-8785C 'light' turbulence (severity 3: the 1e-1 curve is zero above 10 000 ft); *changes*
+    replace fields (``setup``, ``start``)."""
+    fields: dict[str, Any] = dict(
+        model=model, altitude_ft=15000.0, vc_kts=250.0, maneuvers=jet_maneuvers(prefix),
+        boom_in=(-30.0, 0.0, 20.0),  # nose boom
+        controls={"ELEV_DEG": "fcs/elevator-pos-rad", "AIL_DEG": "fcs/left-aileron-pos-rad",
+                  "RUD_DEG": "fcs/rudder-pos-rad"},
+        thrust={"THRUST_L_LBF": "propulsion/engine[0]/thrust-lbs", "THRUST_R_LBF": "propulsion/engine[1]/thrust-lbs"},
+        noise=JET_NOISE, errors=JET_ERRORS, seed=seed, start=start_twin_jet, severity=3)
+    fields.update(changes)
+    return Programme(**fields)
+
+
 def jet_maneuvers(prefix: str) -> list[Maneuver]:
     """The jet examples' programme: (record id, maneuver type, heading [deg], control, input) of an
     elevator 3-2-1-1 (0.6 s unit), an elevator doublet, an aileron and a rudder doublet, one per

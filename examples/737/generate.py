@@ -41,29 +41,8 @@ import jsbsim_flight_test as ft  # noqa: E402  (examples/jsbsim_flight_test.py)
 MODEL = "737"
 
 
-# record id, maneuver type, heading [deg], control, input (time → normalised command)
-MANEUVERS = ft.jet_maneuvers("bt")
-
-NOISE, ERRORS = ft.JET_NOISE, ft.JET_ERRORS  # the global5000 example's levels and sensor errors
-
-
-def _start(fdm) -> None:  # type: ignore[no-untyped-def]
-    fdm["fcs/throttle-cmd-norm[0]"] = 0.7
-    fdm["fcs/throttle-cmd-norm[1]"] = 0.7
-    fdm["propulsion/set-running"] = -1
-    fdm["gear/gear-cmd-norm"] = 0.0
-    fdm["gear/gear-pos-norm"] = 0.0
-
-
-PROGRAMME = ft.Programme(
-    model=MODEL, altitude_ft=15000.0, vc_kts=250.0, maneuvers=MANEUVERS,
-    boom_in=(-30.0, 0.0, 20.0),  # nose boom
-    controls={"ELEV_DEG": "fcs/elevator-pos-rad", "AIL_DEG": "fcs/left-aileron-pos-rad",
-              "RUD_DEG": "fcs/rudder-pos-rad"},
-    thrust={"THRUST_L_LBF": "propulsion/engine[0]/thrust-lbs", "THRUST_R_LBF": "propulsion/engine[1]/thrust-lbs"},
-    noise=NOISE, errors=ERRORS, seed=737, start=_start,
-    severity=3,  # MIL-F-8785C 'light' (1e-2): the 1e-1 curve is zero above 10 000 ft
-)
+# the global5000 example's flight test: programme, installation, noise levels and sensor errors
+PROGRAMME = ft.twin_jet_programme(MODEL, "bt", seed=737)
 
 
 def truth(alpha: float, mach: float) -> dict[str, float]:

@@ -40,12 +40,6 @@ import jsbsim_flight_test as ft  # noqa: E402  (examples/jsbsim_flight_test.py)
 MODEL = "global5000"
 
 
-# record id, maneuver type, heading [deg], control, input (time → normalised command)
-MANEUVERS = ft.jet_maneuvers("fl")
-
-NOISE, ERRORS = ft.JET_NOISE, ft.JET_ERRORS  # white noise (1 σ) and the sensor errors the calibration is to find
-
-
 def _load(fdm) -> None:  # type: ignore[no-untyped-def]
     for k in range(3):  # an hour after take-off: 7300 of 8098 lb in each tank
         fdm[f"propulsion/tank[{k}]/contents-lbs"] = 7300.0
@@ -53,22 +47,10 @@ def _load(fdm) -> None:  # type: ignore[no-untyped-def]
 
 def _start(fdm) -> None:  # type: ignore[no-untyped-def]
     fdm["fcs/yaw-damper-enable"] = 0
-    fdm["fcs/throttle-cmd-norm[0]"] = 0.7
-    fdm["fcs/throttle-cmd-norm[1]"] = 0.7
-    fdm["propulsion/set-running"] = -1
-    fdm["gear/gear-cmd-norm"] = 0.0
-    fdm["gear/gear-pos-norm"] = 0.0
+    ft.start_twin_jet(fdm)
 
 
-PROGRAMME = ft.Programme(
-    model=MODEL, altitude_ft=15000.0, vc_kts=250.0, maneuvers=MANEUVERS,
-    boom_in=(-30.0, 0.0, 20.0),  # nose boom
-    controls={"ELEV_DEG": "fcs/elevator-pos-rad", "AIL_DEG": "fcs/left-aileron-pos-rad",
-              "RUD_DEG": "fcs/rudder-pos-rad"},
-    thrust={"THRUST_L_LBF": "propulsion/engine[0]/thrust-lbs", "THRUST_R_LBF": "propulsion/engine[1]/thrust-lbs"},
-    noise=NOISE, errors=ERRORS, seed=5000, setup=_load, start=_start,
-    severity=3,  # MIL-F-8785C 'light' (1e-2): the 1e-1 curve of the c172x example is zero above 10 000 ft
-)
+PROGRAMME = ft.twin_jet_programme(MODEL, "fl", seed=5000, setup=_load, start=_start)
 
 
 def truth(alpha: float, mach: float) -> dict[str, float]:
