@@ -213,3 +213,17 @@ def test_longitudinal_filter_error_with_a_vertical_gust(ac):
     z = np.abs(np.concatenate(zs))
     assert oe_off[0] >= 2
     assert np.sum(z <= 2.0) >= 11 and np.all(z <= 2.5), np.round(z, 2)
+
+
+def test_a_diverging_start_is_reported_not_raised(ac, fits):
+    """A start model that is directionally unstable (Cn_beta −3) leaves the envelope in the
+    output-error start: the filter-error result says so, converged False, and its JSON is whole."""
+    from aerofit.estimate.output_error.estimator import Correction
+
+    man = fits[0][0]
+    with pytest.warns(RuntimeWarning, match="diverged"):
+        r = OutputErrorEstimator([Correction("Cn_beta")], LAT_OUT, solver="gauss-newton", method="filter-error").fit(
+            linear_model({**EE, "Cn_beta": -3.0, "Cn_r": 2.0}), [man], ac)
+    assert not r.success and r.status == "diverged_at_start" and "diverged at the start values" in r.message
+    d = json.loads(json.dumps(r.to_dict(), default=float))
+    assert d["method"] == "filter_error" and d["converged"] is False and d["filter_error"]["converged"] is False

@@ -661,7 +661,7 @@ def fit_filter_error_6dof(est: Any, model: Any, maneuvers: Sequence[Any], aircra
         "maneuvers": {mid: {"innovation_std": {o: float(math.sqrt(max(f.R[j, j], 0.0))) for j, o in enumerate(est.outputs)},
                             "KC": {s: float(v) for s, v in zip(f.states, f.KC, strict=True)},
                             "gain": f.K.tolist(), "riccati": f.method}
-                      for mid, f in zip(prob.maneuver_ids, filters, strict=True)},
+                      for mid, f in zip(prob.maneuver_ids, filters, strict=True)} if filters else {},
         "passes": passes,
         "converged": bool(converged),
     }
