@@ -19,7 +19,9 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from ._layout import I_GUST
+from ._aero import make_plan
+from ._integrate import run_core
+from ._layout import I_GUST, N_OUT, N_STATE
 from ._override import N_OV, air_velocity, apply_override, quat_euler
 
 _JIT: dict[str, Any] = dict(cache=True, error_model="numpy", nogil=True)
@@ -63,92 +65,137 @@ def correct_batch(X, U, D, mask):  # type: ignore[no-untyped-def]
 
 
 @njit(**_JIT)
-def filter_sample(kk, ypred, oi, Z, Kb, wrap, live, phys_idx, Gs, Phig, Cg, Ur, OVr, U2, OV2, X, mask, ys,  # type: ignore[no-untyped-def]
-                  eps):
-    """One sample *kk* of the filter on every trajectory row r, before its integration step:
-    record the predicted outputs ``ypred[r, oi]`` in ``ys[r, kk]``, form the innovations
-    ``Z[r, kk] − ỹ`` (angles in *wrap* wrapped to ±π; zero where the measurement is missing or
-    the row not *live*) into ``eps[r, kk]``, add the gain's correction ``Kb[r] ε`` to the
-    physical states *phys_idx* of ``X[r]`` (the first rows of *Kb*) and to the gust model's
-    states ``Gs[r]`` (the rows after them), and load the step's two input rows and override rows
-    into *U2*, *OV2*: the body-axis gust ``Cg[r] Gs[r]`` added to the first, its prediction
-    ``Cg[r] Phig[r] Gs[r]`` to the second (the gust varies linearly over the step)."""
-    n_max = Ur.shape[1]
-    k1 = min(kk + 1, n_max - 1)
+def filter_batch(X0, U, OV, mask, nsamp, dt, which, nsub, theta, active, ca, ac, g_n1, g_mach, g_alt, table,  # type: ignore[no-untyped-def]
+                 Z, K, kidx, oi, wrap, phys_idx, fmask, Phig, Cg, ys, eps, xs, gs, status, fail_k):
+    """The Kalman filter on the simulator over whole trajectories r = 0..R-1 (arguments up to
+    *table* as :func:`~aerofit.sim._integrate.run_batch_serial`'s, one trajectory per row).
+
+    At every sample k of trajectory r: the predicted outputs ``ỹ[oi]`` go to ``ys[r, k]``, the
+    innovations ``Z[r, k] − ỹ`` (angles in *wrap* wrapped to ±π; zero where the measurement is
+    missing) to ``eps[r, k]``; the gain ``K[kidx[r], k or 0]`` (ns × ny: one row per sample, or
+    one for all) times the innovation corrects the physical states *phys_idx* (its first rows,
+    written back through :func:`apply_override` with *fmask*) and the gust model's states (the
+    rows after them); then one step of :func:`~aerofit.sim._integrate.run_core` integrates from
+    the corrected state with the body-axis gust ``Cg[r] g`` at the step's start and
+    ``Cg[r] Phig[r] g`` at its end, and the gust states propagate by ``Phig[r]``.  Where *xs*
+    (and *gs*) have samples, the a-priori simulator states (gust states) of every sample go
+    there.  ``status[r]``, ``fail_k[r]``: the simulator's status and the first sample it failed
+    at (-1 if none); *ys* past it are left as given (NaN).
+
+    The aero plan is made once per trajectory and the sample loop stays compiled: stepping
+    the simulator from Python one sample at a time cost a plan and a dispatch per sample.
+    """
+    R = X0.shape[0]
     ny = oi.shape[0]
-    ns = Kb.shape[1]
+    ns = K.shape[2]
+    nK = K.shape[1]
     n_phys = phys_idx.shape[0]
-    ng = Gs.shape[1]
+    ng = Phig.shape[1]
+    nin = U.shape[2]
+    n_ov = OV.shape[1]
+    keep = xs.shape[1] > 0
     e = np.empty(ny)
     D = np.zeros(N_OV)
     ov = np.empty(N_OV)
+    G = np.empty(ng)
     gn = np.empty(ng)
-    for r in range(X.shape[0]):
-        for j in range(ny):
-            y = ypred[r, oi[j]]
-            ej = Z[r, kk, j] - y
-            if wrap[j]:
-                ej = (ej + math.pi) % (2.0 * math.pi) - math.pi
-            if live[r]:
-                ys[r, kk, j] = y
-            else:
-                ej = 0.0
-            if not math.isfinite(ej):
-                ej = 0.0
-            e[j] = ej
-            eps[r, kk, j] = ej
-        any_phys = False
-        for i in range(ns):
-            dx = 0.0
+    x = np.empty(N_STATE)
+    y = np.empty(N_OUT)
+    U2 = np.empty((2, nin))
+    OV2 = np.empty((2, N_OV))
+    st2 = np.empty((2, N_STATE))
+    o2 = np.empty((2, N_OUT))
+    nod = np.empty(0)
+    one = np.int64(1)
+    two = np.int64(2)
+    for r in range(R):
+        m = which[r]
+        n = nsamp[m]
+        plan = make_plan(theta[r], active[r], ca)
+        for i in range(N_STATE):
+            x[i] = X0[r, i]
+        for i in range(ng):
+            G[i] = 0.0
+        # the prediction at sample 0: the start state's outputs (and its envelope check)
+        for c in range(nin):
+            U2[0, c] = U[m, 0, c]
+            U2[1, c] = U[m, min(1, n - 1), c]
+        for c in range(N_OV):
+            OV2[0, c] = OV[m, 0, c]
+            OV2[1, c] = OV[m, min(1, n_ov - 1), c]
+        st, kf = run_core(x, U2, OV2, mask, one, dt[m], nsub, plan, active[r], ca, ac, g_n1, g_mach, g_alt, table,
+                          st2, o2, nod)
+        status[r] = st
+        fail_k[r] = -1
+        if st != 0:
+            fail_k[r] = 0
+            continue
+        for i in range(N_OUT):
+            y[i] = o2[0, i]
+        for kk in range(n):
             for j in range(ny):
-                dx += Kb[r, i, j] * e[j]
-            if i < n_phys:
-                D[phys_idx[i]] = dx
-                any_phys = any_phys or dx != 0.0
-            else:
-                Gs[r, i - n_phys] += dx
-        for c in range(Ur.shape[2]):
-            U2[r, 0, c] = Ur[r, kk, c]
-            U2[r, 1, c] = Ur[r, k1, c]
-        for c in range(OVr.shape[2]):
-            OV2[r, 0, c] = OVr[r, kk, c]
-            OV2[r, 1, c] = OVr[r, k1, c]
-        for i in range(ng):
-            acc = 0.0
-            for j in range(ng):
-                acc += Phig[r, i, j] * Gs[r, j]
-            gn[i] = acc
-        for c in range(3):
-            g0 = 0.0
-            g1 = 0.0
+                yj = y[oi[j]]
+                ej = Z[r, kk, j] - yj
+                if wrap[j]:
+                    ej = (ej + math.pi) % (2.0 * math.pi) - math.pi
+                ys[r, kk, j] = yj
+                if not math.isfinite(ej):
+                    ej = 0.0
+                e[j] = ej
+                eps[r, kk, j] = ej
+            if keep:
+                for i in range(N_STATE):
+                    xs[r, kk, i] = x[i]
+                for i in range(ng):
+                    gs[r, kk, i] = G[i]
+            kr = kidx[r]
+            kt = kk if nK > 1 else 0
+            any_phys = False
+            for i in range(ns):
+                dx = 0.0
+                for j in range(ny):
+                    dx += K[kr, kt, i, j] * e[j]
+                if i < n_phys:
+                    D[phys_idx[i]] = dx
+                    any_phys = any_phys or dx != 0.0
+                else:
+                    G[i - n_phys] += dx
+            if kk == n - 1:
+                break
+            k1 = kk + 1
+            for c in range(nin):
+                U2[0, c] = U[m, kk, c]
+                U2[1, c] = U[m, k1, c]
+            for c in range(N_OV):
+                OV2[0, c] = OV[m, min(kk, n_ov - 1), c]
+                OV2[1, c] = OV[m, min(k1, n_ov - 1), c]
             for i in range(ng):
-                g0 += Cg[r, c, i] * Gs[r, i]
-                g1 += Cg[r, c, i] * gn[i]
-            U2[r, 0, I_GUST + c] += g0
-            U2[r, 1, I_GUST + c] += g1
-        if any_phys and live[r]:
-            physical_state(X[r], U2[r, 0], ov)
-            for j in range(N_OV):
-                ov[j] += D[j]
-            apply_override(X[r], U2[r, 0], ov, mask)
-
-
-@njit(**_JIT)
-def filter_advance(X, states, outs, ypred, Gs, Phig, alive):  # type: ignore[no-untyped-def]
-    """After an integration step: the predicted states and outputs of the next sample (rows
-    still *alive*) and the gust model's states propagated over the step (``Phig[r] Gs[r]``)."""
-    ng = Gs.shape[1]
-    gn = np.empty(ng)
-    for r in range(X.shape[0]):
-        if alive[r]:
-            for i in range(X.shape[1]):
-                X[r, i] = states[r, 1, i]
-            for i in range(ypred.shape[1]):
-                ypred[r, i] = outs[r, 1, i]
-        for i in range(ng):
-            acc = 0.0
-            for j in range(ng):
-                acc += Phig[r, i, j] * Gs[r, j]
-            gn[i] = acc
-        for i in range(ng):
-            Gs[r, i] = gn[i]
+                acc = 0.0
+                for j in range(ng):
+                    acc += Phig[r, i, j] * G[j]
+                gn[i] = acc
+            for c in range(3):
+                g0 = 0.0
+                g1 = 0.0
+                for i in range(ng):
+                    g0 += Cg[r, c, i] * G[i]
+                    g1 += Cg[r, c, i] * gn[i]
+                U2[0, I_GUST + c] += g0
+                U2[1, I_GUST + c] += g1
+            if any_phys:
+                physical_state(x, U2[0], ov)
+                for j in range(N_OV):
+                    ov[j] += D[j]
+                apply_override(x, U2[0], ov, fmask)
+            st, kf = run_core(x, U2, OV2, mask, two, dt[m], nsub, plan, active[r], ca, ac, g_n1, g_mach, g_alt, table,
+                              st2, o2, nod)
+            if st != 0:
+                status[r] = st
+                fail_k[r] = kk + kf
+                break
+            for i in range(N_STATE):
+                x[i] = st2[1, i]
+            for i in range(N_OUT):
+                y[i] = o2[1, i]
+            for i in range(ng):
+                G[i] = gn[i]

@@ -166,7 +166,17 @@ _PER_TRAJECTORY = (0, 6, 8, 9, 16, 17, 18, 19, 20)
 
 
 def run_kernel(args: tuple[Any, ...], parallel: bool | None = None) -> None:
-    """Run the batch kernel on ``args`` (:func:`run_batch_serial`'s arguments without *deriv*).
+    """Run the batch kernel on ``args`` (:func:`run_batch_serial`'s arguments without *deriv*)
+    through :func:`run_threaded`."""
+    B = args[0].shape[0]
+    run_threaded(run_batch_serial, (*args, np.empty((B, 0))), _PER_TRAJECTORY, args[4], args[6], args[7], parallel)
+
+
+def run_threaded(kernel: Any, args: tuple[Any, ...], per_trajectory: tuple[int, ...], nsamp: np.ndarray,
+                 which: np.ndarray, nsub: int, parallel: bool | None = None) -> None:
+    """``kernel(*args)`` for a compiled batch kernel whose first argument holds one row per
+    trajectory (the arguments at *per_trajectory* are sliced with it; *nsamp*, *which*, *nsub*
+    size the work).
 
     In parallel, slices of the batch go to ``numba.get_num_threads()`` Python threads (the
     kernel releases the GIL), handed out as threads free up: a core slowed by other processes,
@@ -174,21 +184,19 @@ def run_kernel(args: tuple[Any, ...], parallel: bool | None = None) -> None:
     numba ``prange`` kernel because a parallel kernel is one more compiled copy of the whole
     simulator (about 20 s of compiling on a fresh install).  Default as :func:`simulate`'s.
     """
-    X0, nsamp, which, nsub = args[0], args[4], args[6], args[7]
-    B = X0.shape[0]
-    args = (*args, np.empty((B, 0)))
+    B = args[0].shape[0]
     threads = numba.get_num_threads()
     if parallel is None:
         work = int(np.sum(nsamp[which])) * int(nsub)
         parallel = threads > 1 and B >= 2 * threads and work >= PARALLEL_MIN_STEPS
     if not parallel or threads < 2 or B < 2:
-        call_kernel(run_batch_serial, *args)
+        call_kernel(kernel, *args)
         return
     size = max(1, min(8, B // (8 * threads)))
 
     def piece(lo: int) -> None:
         hi = min(B, lo + size)
-        call_kernel(run_batch_serial, *(a[lo:hi] if i in _PER_TRAJECTORY else a for i, a in enumerate(args)))
+        call_kernel(kernel, *(a[lo:hi] if i in per_trajectory else a for i, a in enumerate(args)))
 
     with ThreadPoolExecutor(max_workers=threads, thread_name_prefix="aerofit-sim") as pool:
         for f in [pool.submit(piece, lo) for lo in range(0, B, size)]:

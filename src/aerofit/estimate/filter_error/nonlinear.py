@@ -98,6 +98,8 @@ _STEP_GUST2 = 0.05  # the internal state of a second-order gust [m/s]
 _STEP = {"V": 0.1, "alpha": 1e-3, "beta": 1e-3, "phi": 1e-3, "theta": 1e-3, "psi": 1e-3, "p": 1e-3, "q": 1e-3,
          "r": 1e-3, "h": 1.0, "u_g": 0.05, "v_g": 0.05, "w_g": 0.05}
 _BIAS_SCALE = 1e-3
+# the arguments of sim._filter.filter_batch with one row per trajectory
+_FILTER_PER_TRAJECTORY = (0, 6, 8, 9, 16, 18, 23, 24, 25, 26, 27, 28, 29, 30)
 
 
 def default_process_noise(outputs: Sequence[str]) -> tuple[str, ...]:
@@ -277,6 +279,35 @@ def _doubling(Phi: np.ndarray, C: np.ndarray, Q: np.ndarray, R_m: np.ndarray, to
     return None
 
 
+@dataclass(frozen=True)
+class FilterTrajectory:
+    """The a-priori (predicted) states of a filter run at every sample: the simulator's state
+    vectors (k, n_max, N_STATE) and the gust model's states (k, n_max, n_gust); NaN past a
+    trajectory's end."""
+
+    states: np.ndarray
+    gust: np.ndarray
+
+
+def _gain_stack(chosen: Sequence[np.ndarray | None], ns: int, ny: int, n_max: int) -> tuple[np.ndarray, np.ndarray]:
+    """The gains of the run trajectories as one array (n_gains, 1 or n_max, ns, ny) and each
+    trajectory's index into it (the same gain object once); None is a zero gain."""
+    keys: dict[int, int] = {}
+    mats: list[np.ndarray] = []
+    kidx = np.empty(len(chosen), dtype=np.int64)
+    for j, g in enumerate(chosen):
+        key = id(g)
+        if key not in keys:
+            keys[key] = len(mats)
+            mats.append(np.zeros((1, ns, ny)) if g is None else np.asarray(g, float).reshape(-1, ns, ny))
+        kidx[j] = keys[key]
+    rows = max(m.shape[0] for m in mats)
+    if rows > 1:  # a gain per sample: steady gains repeated, short sequences hold their last gain
+        mats = [np.concatenate([m, np.repeat(m[-1:], n_max - m.shape[0], axis=0)]) if m.shape[0] < n_max
+                else m[:n_max] for m in mats]
+    return np.ascontiguousarray(np.stack(mats)), kidx
+
+
 class FilterErrorSimProblem:
     """A :class:`~aerofit.estimate.output_error.problem.SimulationProblem` whose ``simulate``
     returns the Kalman filter's predicted outputs ỹ (module docstring) on an
@@ -373,11 +404,23 @@ class FilterErrorSimProblem:
     def run(self, thetas: np.ndarray, which: np.ndarray, x0_offsets: np.ndarray | None = None,
             gains: Sequence[np.ndarray | None] | None = None) -> tuple[SimBatch, np.ndarray]:
         """Filter *k* trajectories (as :meth:`simulate`); *gains* per trajectory (default: each
-        maneuver's :attr:`gains`).  Returns the batch of predicted outputs (biases added) and
-        the innovations (k, n_max, ny), zero where a sample is missing or past the end."""
-        from ...sim._filter import filter_advance, filter_sample
-        from ...sim._integrate import call_kernel, run_batch_serial
-        from ...sim._layout import N_OUT, N_STATE, REASONS
+        maneuver's :attr:`gains`), each (n_states, ny) for all samples or (n, n_states, ny) one
+        per sample.  Returns the batch of predicted outputs (biases added) and the innovations
+        (k, n_max, ny), zero where a sample is missing or past the end."""
+        batch, innov, _ = self._run(thetas, which, x0_offsets, gains, trajectory=False)
+        return batch, innov
+
+    def run_with_states(self, thetas: np.ndarray, which: np.ndarray, x0_offsets: np.ndarray | None = None,
+                        gains: Sequence[np.ndarray | None] | None = None
+                        ) -> tuple[SimBatch, np.ndarray, FilterTrajectory]:
+        """:meth:`run`, and the a-priori states of every sample (:class:`FilterTrajectory`)."""
+        return self._run(thetas, which, x0_offsets, gains, trajectory=True)
+
+    def _run(self, thetas: np.ndarray, which: np.ndarray, x0_offsets: np.ndarray | None,
+             gains: Sequence[np.ndarray | None] | None, trajectory: bool) -> tuple[SimBatch, np.ndarray, FilterTrajectory]:
+        from ...sim._filter import filter_batch
+        from ...sim._layout import N_STATE, REASONS
+        from ...sim.simulate import run_threaded
 
         thetas = np.atleast_2d(np.asarray(thetas, float))
         which = np.asarray(which, dtype=np.int64)
@@ -386,101 +429,56 @@ class FilterErrorSimProblem:
         setup = self.inner.batch_setup(thetas, which, x0_inner)
         n_max = max(inp.n for inp in self.inner._inputs)
         ny = len(self.output_names)
+        ns = len(self.states)
+        ng = sum(self._gust_order)
         outputs = np.full((k, n_max, ny), np.nan)
         innov = np.zeros((k, n_max, ny))
+        traj = FilterTrajectory(np.full((k, n_max, N_STATE), np.nan), np.full((k, n_max, ng), np.nan))
         self.n_filter_runs += 1
         if not setup.run.size:
-            return SimBatch(outputs, setup.diverged, tuple(setup.reasons), setup.fail_time), innov
+            return SimBatch(outputs, setup.diverged, tuple(setup.reasons), setup.fail_time), innov, traj
         run = setup.run
-        R = run.size
         man = which[run]
-        ns = len(self.states)
-        Kb = np.zeros((R, ns, ny))
-        for j, b in enumerate(run):
-            g = gains[b] if gains is not None else self.gains[int(which[b])]
-            if g is not None:
-                Kb[j] = g
-        if not np.any(Kb):  # no gain: the filter is the simulation
-            return self._unfiltered(thetas, which, x0_inner, bias)
+        chosen = [gains[b] if gains is not None else self.gains[int(which[b])] for b in run]
+        if not trajectory and not any(g is not None and np.any(g) for g in chosen):
+            return (*self._unfiltered(thetas, which, x0_inner, bias), traj)  # no gain: the filter is the simulation
+        Kstack, kidx = _gain_stack(chosen, ns, ny, n_max)
         a = self.inner.kernel_arrays(setup)
-        n_r = np.array([self.inner._inputs[m].n for m in man], dtype=np.int64)
+        R = run.size
         Z = np.full((R, n_max, ny), np.nan)
         for j, m in enumerate(man):
             z = np.asarray(self.inner.measured(int(m)), float)
             Z[j, :z.shape[0]] = z
         if self.bias_outputs:
             Z[:, :, self._b_out] -= bias[run][:, None, :]
-        X = a.X0.copy()
         Phig = np.ascontiguousarray(np.stack([self.gust_systems[int(m)].Phi for m in man]))
         Cg = np.ascontiguousarray(np.stack([self.gust_systems[int(m)].C for m in man]))
-        Gs = np.zeros((R, Phig.shape[1]))  # the gust model's states
-        Ur = np.ascontiguousarray(a.U[a.which])
-        OVr = np.ascontiguousarray(a.OV[a.which] if a.OV.shape[1] == n_max else
-                                   np.repeat(a.OV[a.which][:, -1:], n_max, axis=1))
-        U2 = np.empty((R, 2, a.U.shape[2]))
-        OV2 = np.empty((R, 2, a.OV.shape[2]))
-        two = np.full(R, 2, dtype=np.int64)
-        dts = np.ascontiguousarray(a.dt[a.which])
-        ident = np.arange(R, dtype=np.int64)
-        states = np.empty((R, 2, N_STATE))
-        outs = np.empty((R, 2, N_OUT))
-        status = np.zeros(R, dtype=np.int64)
-        fail_k = np.zeros(R, dtype=np.int64)
-        deriv = np.empty((R, 0))
-        alive = np.ones(R, dtype=np.bool_)
-        failed_at = np.full(R, -1, dtype=np.int64)
-        fail_reason = np.zeros(R, dtype=np.int64)
         ys = np.full((R, n_max, ny), np.nan)
         eps_all = np.zeros((R, n_max, ny))
-        phys_idx = np.array(self._phys, dtype=np.int64)
-        kk = 0
-
-        def step() -> None:
-            run_batch_serial(X, U2, OV2, a.mask, two, dts, ident, a.substeps, a.thetas, a.active, a.ca, a.ac, *a.thrust,
-                             states, outs, status, fail_k, deriv)
-            if status.any():
-                bad = (status != 0) & alive
-                failed_at[bad] = kk + fail_k[bad]
-                fail_reason[bad] = status[bad]
-                alive[bad] = False
-
-        # the prediction at sample 0 is the start state's output; the first call through
-        # call_kernel (which may compile), the others directly: numba's check for a compiled
-        # signature costs several times a short batch step
-        U2[:, 0] = Ur[:, 0]
-        U2[:, 1] = Ur[:, min(1, n_max - 1)]
-        OV2[:, 0] = OVr[:, 0]
-        OV2[:, 1] = OVr[:, min(1, n_max - 1)]
-        call_kernel(run_batch_serial, X, U2, OV2, a.mask, two, dts, ident, a.substeps, a.thetas, a.active, a.ca, a.ac,
-                    *a.thrust, states, outs, status, fail_k, deriv)
-        bad0 = status != 0
-        failed_at[bad0] = 0
-        fail_reason[bad0] = status[bad0]
-        alive[bad0] = False
-        ypred = np.ascontiguousarray(outs[:, 0])
-        live = np.empty(R, dtype=np.bool_)
-        Kf = np.ascontiguousarray(Kb)
-        for kk in range(n_max):
-            np.logical_and(alive, kk < n_r, out=live)
-            filter_sample(kk, ypred, self._oi, Z, Kf, self._wrap, live, phys_idx, Gs, Phig, Cg, Ur, OVr, U2, OV2, X,
-                          self._mask, ys, eps_all)
-            if kk == n_max - 1:
-                break
-            step()
-            filter_advance(X, states, outs, ypred, Gs, Phig, alive)
+        xs = np.full((R, n_max if trajectory else 0, N_STATE), np.nan)
+        gs = np.full((R, n_max if trajectory else 0, ng), np.nan)
+        status = np.zeros(R, dtype=np.int64)
+        fail_k = np.zeros(R, dtype=np.int64)
+        args = (a.X0, a.U, a.OV, a.mask, a.nsamp, a.dt, a.which, a.substeps, a.thetas, a.active, a.ca, a.ac, *a.thrust,
+                Z, Kstack, kidx, self._oi, self._wrap, np.array(self._phys, dtype=np.int64), self._mask, Phig, Cg,
+                ys, eps_all, xs, gs, status, fail_k)
+        run_threaded(filter_batch, args, _FILTER_PER_TRAJECTORY, a.nsamp, a.which, a.substeps)
         for j, b in enumerate(run):
-            n = int(n_r[j])
+            n = int(self.inner._inputs[int(man[j])].n)
             y = ys[j, :n].copy()
             if self.bias_outputs:
                 y[:, self._b_out] += bias[b]
             outputs[b, :n] = y
             innov[b, :n] = eps_all[j, :n]
-            if failed_at[j] >= 0 and failed_at[j] < n:
+            if trajectory:
+                traj.states[b, :n] = xs[j, :n]
+                traj.gust[b, :n] = gs[j, :n]
+            if status[j] != 0 and 0 <= fail_k[j] < n:
                 setup.diverged[b] = True
-                setup.reasons[b] = REASONS[int(fail_reason[j])]
-                setup.fail_time[b] = float(failed_at[j]) * float(a.dt[a.which[j]])
-                outputs[b, failed_at[j]:] = np.nan
-        return SimBatch(outputs, setup.diverged, tuple(setup.reasons), setup.fail_time), innov
+                setup.reasons[b] = REASONS[int(status[j])]
+                setup.fail_time[b] = float(fail_k[j]) * float(a.dt[a.which[j]])
+                outputs[b, fail_k[j]:] = np.nan
+        return SimBatch(outputs, setup.diverged, tuple(setup.reasons), setup.fail_time), innov, traj
 
     def _unfiltered(self, thetas: np.ndarray, which: np.ndarray, x0_inner: np.ndarray | None,
                     bias: np.ndarray) -> tuple[SimBatch, np.ndarray]:
@@ -518,7 +516,7 @@ class FilterErrorSimProblem:
         X = a.X0.copy()
         U2 = np.ascontiguousarray(a.U[a.which, :2])
         # the states are measured against the unperturbed gust: a gust perturbation moves the air,
-        # not the aircraft (the coordinates in which the filter corrects, see filter_sample)
+        # not the aircraft (the coordinates in which the filter corrects, see filter_batch)
         U_ref = np.ascontiguousarray(a.U[a.which, 1])
         OV2 = np.ascontiguousarray(a.OV[a.which, :2]) if a.OV.shape[1] >= 2 else np.repeat(a.OV[a.which], 2, axis=1)
         D = np.zeros((B, len(PHYSICAL_STATES)))
