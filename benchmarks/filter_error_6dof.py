@@ -16,7 +16,8 @@ passes, filter runs and iterations, the estimated gust intensity, and each estim
 truth in units of its standard error.  Usage::
 
     python benchmarks/filter_error_6dof.py [--axis lat|lon] [--gust markov|dryden] [--seed 0]
-        [--gust-model dryden|first-order] [--T 30] [--dt 0.02] [--repeat 3]
+        [--gust-model dryden|first-order] [--filter-gain steady|time-varying] [--T 30] [--dt 0.02]
+        [--repeat 3]
     python benchmarks/filter_error_6dof.py --db DIR/aerofit-db [--maneuver B2-07-rudder_3211]
 """
 
@@ -81,6 +82,8 @@ def main() -> None:
     ap.add_argument("--sigma", type=float, default=0.8)
     ap.add_argument("--gust-model", choices=("dryden", "first-order"), default="dryden",
                     help="the filter's gust states (default dryden)")
+    ap.add_argument("--filter-gain", choices=("steady", "time-varying"), default="steady",
+                    help="the filter's gain (default steady)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--T", type=float, default=30.0)
     ap.add_argument("--dt", type=float, default=0.02)
@@ -109,7 +112,8 @@ def main() -> None:
     results = {}
     for method in ("output-error", "filter-error"):
         est = OutputErrorEstimator([Correction(p) for p in cfg["params"]], cfg["outputs"], solver="gauss-newton",
-                                   method=method, gust_model=a.gust_model)  # type: ignore[arg-type]
+                                   method=method, gust_model=a.gust_model,  # type: ignore[arg-type]
+                                   filter_gain=a.filter_gain if method == "filter-error" else "steady")
         est.fit(start, [man], ac)  # warm-up: compiled kernels, caches
         for _ in range(a.repeat):
             t0 = time.perf_counter()
@@ -146,7 +150,8 @@ def campaign_maneuver(a: argparse.Namespace) -> None:
     times: dict[str, list[float]] = {}
     for method in ("output-error", "filter-error"):
         est = OutputErrorEstimator(["Cn_beta", "Cn_rs", "Cn_dr"], ["beta", "p", "r", "phi", "ay"],
-                                   solver="gauss-newton", method=method)  # type: ignore[arg-type]
+                                   solver="gauss-newton", method=method,  # type: ignore[arg-type]
+                                   filter_gain=a.filter_gain if method == "filter-error" else "steady")
         est.fit(model, [man], ac, **SIM_OPTIONS)  # warm-up
         for _ in range(a.repeat):
             t0 = time.perf_counter()

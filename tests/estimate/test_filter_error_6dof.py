@@ -144,6 +144,10 @@ def test_stage_options_take_the_method():
         OutputErrorStageOptions.from_dict({"method": "fem"})
     with pytest.raises(SchemaError, match="turbulence.*process noise"):
         OutputErrorStageOptions.from_dict({"method": "filter-error", "uncertainty": ["turbulence"]})
+    tv = OutputErrorStageOptions.from_dict({"method": "filter-error", "filter_gain": "time-varying"})
+    assert tv.estimator_options()["filter_gain"] == "time-varying" and OutputErrorStageOptions.from_dict(tv.to_dict()) == tv
+    with pytest.raises(SchemaError, match="filter_gain must be one of.*time-varying.*'ekf'"):
+        OutputErrorStageOptions.from_dict({"method": "filter-error", "filter_gain": "ekf"})
 
 
 def test_fit_oe_cli_by_filter_error(tmp_path, ac, fits, capsys):
@@ -173,6 +177,8 @@ def test_fit_oe_cli_by_filter_error(tmp_path, ac, fits, capsys):
         assert r["parameters"][n]["value"] == pytest.approx(fe.increment[k], abs=1e-3 * fe.std[k] + 1e-12)
     assert set(r["filter_error"]) >= {"process_noise", "measurement_noise_std", "maneuvers", "passes"}
     assert main([*args, "--process-noise", "v_g"]) == 1
+    assert "add --method filter-error" in capsys.readouterr().err
+    assert main([*args, "--filter-gain", "time-varying"]) == 1
     assert "add --method filter-error" in capsys.readouterr().err
 
 
@@ -227,3 +233,62 @@ def test_a_diverging_start_is_reported_not_raised(ac, fits):
     assert not r.success and r.status == "diverged_at_start" and "diverged at the start values" in r.message
     d = json.loads(json.dumps(r.to_dict(), default=float))
     assert d["method"] == "filter_error" and d["converged"] is False and d["filter_error"]["converged"] is False
+
+
+def test_gain_sequence_stays_at_the_steady_gain_and_settles_on_the_next_one():
+    """Known answers of the covariance recursion: started at the DARE solution of constant
+    (Φ, C, Q, R_m) it stays there (gain and innovation covariance of the steady filter, SciPy's
+    DARE); where Φ changes for good it settles on the new DARE solution."""
+    from scipy.linalg import solve_discrete_are
+
+    from aerofit.estimate.filter_error._gain_sequence import gain_sequence
+
+    rng = np.random.default_rng(3)
+    Phi1 = np.array([[0.95, 0.1, 0.0], [-0.08, 0.9, 0.02], [0.0, 0.0, 0.97]])
+    Phi2 = np.array([[0.9, 0.15, 0.0], [-0.12, 0.85, 0.05], [0.0, 0.0, 0.97]])
+    C = rng.standard_normal((2, 3))
+    Q = np.diag([1e-4, 4e-4, 9e-4])
+    R_m = np.array([1e-3, 2e-3])
+
+    def steady(Phi):
+        P = solve_discrete_are(Phi.T, C.T, Q, np.diag(R_m))
+        S = C @ P @ C.T + np.diag(R_m)
+        return P, P @ C.T @ np.linalg.inv(S), S
+
+    n = 400
+    P1, K1, S1 = steady(Phi1)
+    K = np.empty((n, 3, 2))
+    S = np.empty((n, 2, 2))
+    gain_sequence(np.repeat(Phi1[None], n - 1, axis=0), np.repeat(C[None], n - 1, axis=0), Q, R_m, P1, K, S)
+    np.testing.assert_allclose(K, np.broadcast_to(K1, K.shape), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(S, np.broadcast_to(S1, S.shape), rtol=1e-9)
+    Phis = np.repeat(Phi1[None], n - 1, axis=0)
+    Phis[50:] = Phi2
+    gain_sequence(Phis, np.repeat(C[None], n - 1, axis=0), Q, R_m, P1, K, S)
+    _, K2, S2 = steady(Phi2)
+    assert np.max(np.abs(K[60] - K1)) > 1e-3  # it moved ...
+    np.testing.assert_allclose(K[-1], K2, rtol=1e-8, atol=1e-12)  # ... to the new steady gain
+    np.testing.assert_allclose(S[-1], S2, rtol=1e-8)
+
+
+def test_time_varying_gain_recovers_the_truth_as_the_steady_one(ac, fits):
+    """The time-varying gain on the lateral gust record of seed 0 (a maneuver near its start,
+    where the two gains agree): within 2σ of the truth and within 0.25σ of the steady gain's
+    estimates; diag(K C) within [0, 1] at every sample; the result reruns through its filter
+    (gains computed again from its noise model) to its fitted predictions."""
+    man, _, fe = fits[0]
+    est = OutputErrorEstimator(INCS, LAT_OUT, solver="gauss-newton", method="filter-error", gust_model="first-order",
+                               filter_gain="time-varying")
+    tv = est.fit(linear_model(EE, name="ee"), [man], ac)
+    assert tv.success, tv.message
+    z = (tv.increment - TRUE_INC) / tv.std
+    assert np.all(np.abs(z) <= 2.0), z
+    assert np.all(np.abs(tv.increment - fe.increment) <= 0.25 * fe.std), (tv.increment - fe.increment) / fe.std
+    f = tv.filter_error
+    assert f["filter_gain"] == "time-varying" and tv.to_dict()["settings"]["filter_gain"] == "time-varying"
+    kc = f["maneuvers"][man.id]["KC_range"]
+    assert set(kc) == {"beta", "phi", "p", "r", "v_g"} and all(0 <= lo <= hi <= 1 for lo, hi in kc.values())
+    assert f["maneuvers"][man.id]["riccati"].endswith("+time-varying")
+    (y,) = est.simulated_outputs(tv, linear_model(EE, name="ee"), [man], ac)
+    noise = np.array([SIG[o] for o in LAT_OUT])
+    assert np.nanmax(np.abs(y - tv.maneuvers[0].simulated) / noise) < 1e-3

@@ -90,6 +90,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--gust-model", choices=("dryden", "first-order"), default=None,
                    help="filter error: the gust states' shaping filters, dryden (default: u first order, v and "
                         "w second order) or first-order for every component")
+    p.add_argument("--filter-gain", choices=("steady", "time-varying"), default=None,
+                   help="filter error: one steady gain per maneuver from the simulation linearized at its start "
+                        "(default), or a gain per sample from the covariance propagated along the simulation "
+                        "linearized at every predicted state (about twice the time)")
     p.add_argument("--max-iterations", type=int, default=50)
     p.add_argument("--aircraft", metavar="NAME", help="stored aircraft (default: from the maneuvers)")
     p.add_argument("--revision", default="latest", help="time-history revision (default latest)")
@@ -177,10 +181,11 @@ def cmd_fit_oe(args: argparse.Namespace) -> int:
     if args.method == "filter-error":
         fe = {"method": "filter-error", "process_noise": _list(args.process_noise) if args.process_noise else None,
               "gust_scale_length": 533.4 if args.gust_scale_length is None else args.gust_scale_length,
-              "gust_model": args.gust_model or "dryden"}
-    elif args.process_noise is not None or args.gust_scale_length is not None or args.gust_model is not None:
-        raise EstimationError("--process-noise, --gust-scale-length and --gust-model are filter-error settings: "
-                              "add --method filter-error")
+              "gust_model": args.gust_model or "dryden", "filter_gain": args.filter_gain or "steady"}
+    elif (args.process_noise is not None or args.gust_scale_length is not None or args.gust_model is not None
+          or args.filter_gain is not None):
+        raise EstimationError("--process-noise, --gust-scale-length, --gust-model and --filter-gain are filter-error "
+                              "settings: add --method filter-error")
     est = OutputErrorEstimator(estimate, outputs, cost=args.cost, noise_std=noise or None,
                                initial_states=_list(args.initial_states), output_biases=_list(args.output_biases),
                                solver=args.solver or "nl2sol", max_iterations=args.max_iterations, **fe)
@@ -337,6 +342,8 @@ def _campaign_fit(args: argparse.Namespace) -> int:
         kw["gust_scale_length"] = args.gust_scale_length
     if args.gust_model is not None:
         kw["gust_model"] = args.gust_model
+    if args.filter_gain is not None:
+        kw["filter_gain"] = args.filter_gain
     merged = options_from(args, "fit-oe", kw)
     options = OutputErrorStageOptions.from_dict(merged)
     return run_campaign_stage(args, "output_error", lambda ws, engine: runner.run(ws, engine, options), merged)

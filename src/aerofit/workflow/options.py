@@ -151,6 +151,9 @@ class OutputErrorStageOptions:
     gust_scale_length : filter error: the gust states' scale length [m] (time constant L/V).
     gust_model : filter error: ``"dryden"`` (u first order, v and w second order) or
         ``"first-order"`` shaping filters of the gust states.
+    filter_gain : filter error: ``"steady"`` (one gain per maneuver, from the simulation
+        linearized at its start) or ``"time-varying"`` (a gain per sample, the covariance
+        propagated along the simulation linearized at every predicted state).
     """
 
     estimate: tuple[str, ...] = ("Cn_beta", "Cn_rs", "Cn_dr")
@@ -163,6 +166,7 @@ class OutputErrorStageOptions:
     process_noise: tuple[str, ...] = ()
     gust_scale_length: float = 533.4
     gust_model: str = "dryden"
+    filter_gain: str = "steady"
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], origin: str = "options") -> OutputErrorStageOptions:
@@ -203,20 +207,25 @@ class OutputErrorStageOptions:
         gm = d.get("gust_model", default.gust_model)
         if gm not in ("dryden", "first-order"):
             raise SchemaError(f"{where} gust_model must be 'dryden' or 'first-order', got {gm!r}")
+        from ..estimate.output_error.estimator import FILTER_GAINS
+
+        fg = d.get("filter_gain", default.filter_gain)
+        if fg not in FILTER_GAINS:
+            raise SchemaError(f"{where} filter_gain must be one of {list(FILTER_GAINS)}, got {fg!r}")
         return cls(estimate=_str_tuple(d.get("estimate", list(default.estimate)), "estimate", where),
                    outputs=_str_tuple(d.get("outputs", list(default.outputs)), "outputs", where),
                    maneuver_types=_str_tuple(d.get("maneuver_types", list(default.maneuver_types)),
                                              "maneuver_types", where),
                    uncertainty=_str_tuple(list(unc), "uncertainty", where), turbulence_draws=draws,
                    solver=solver, method=method, process_noise=pn, gust_scale_length=float(L),
-                   gust_model=gm)
+                   gust_model=gm, filter_gain=fg)
 
     def to_dict(self) -> dict[str, Any]:
         return {"estimate": list(self.estimate), "outputs": list(self.outputs),
                 "maneuver_types": list(self.maneuver_types), "uncertainty": list(self.uncertainty),
                 "turbulence_draws": self.turbulence_draws, "solver": self.solver, "method": self.method,
                 "process_noise": list(self.process_noise), "gust_scale_length": self.gust_scale_length,
-                "gust_model": self.gust_model}
+                "gust_model": self.gust_model, "filter_gain": self.filter_gain}
 
     def estimator_options(self) -> dict[str, Any]:
         """The keywords of :class:`~aerofit.estimate.output_error.estimator.OutputErrorEstimator`
@@ -225,6 +234,8 @@ class OutputErrorStageOptions:
         if self.method == "filter-error":
             kw.update(method=self.method, process_noise=self.process_noise or None,
                       gust_scale_length=self.gust_scale_length, gust_model=self.gust_model)
+            if self.filter_gain != "steady":
+                kw["filter_gain"] = self.filter_gain
         return kw
 
 

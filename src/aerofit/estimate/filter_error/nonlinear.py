@@ -199,15 +199,28 @@ class ManeuverFilter:
     P: np.ndarray
     K: np.ndarray  # (n_states, ny)
     method: str  # "dare" or "recursion" or "none"
+    K_seq: np.ndarray | None = None  # time-varying: the gain at every sample (n, n_states, ny)
+    S_seq: np.ndarray | None = None  # time-varying: the innovation covariance at every sample (n, ny, ny)
+    KC_seq: np.ndarray | None = None  # time-varying: diag(K C) at every sample (n, n_states)
 
     @property
     def R(self) -> np.ndarray:
-        """Innovation covariance C P Cᵀ + R_m."""
+        """Innovation covariance C P Cᵀ + R_m (the steady filter's, at the start)."""
         return self.C @ self.P @ self.C.T + np.diag(self.R_m)
 
     @property
     def KC(self) -> np.ndarray:
         return np.einsum("ij,ji->i", self.K, self.C)
+
+    @property
+    def gain(self) -> np.ndarray:
+        """What the filter runs with: the gain per sample, or the steady one."""
+        return self.K_seq if self.K_seq is not None else self.K
+
+    @property
+    def innovation_cov(self) -> np.ndarray:
+        """The innovation covariance per sample (n, ny, ny), or the steady one (ny, ny)."""
+        return self.S_seq if self.S_seq is not None else self.R
 
 
 def steady_gain(Phi: np.ndarray, C: np.ndarray, Q: np.ndarray, R_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
@@ -500,59 +513,105 @@ class FilterErrorSimProblem:
     def linearize(self, theta: np.ndarray, m: int, x0_offsets: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(Φ, C) of the filter states at the start of maneuver *m*: one batched simulator step
         of the start state with each filter state perturbed both ways (central differences)."""
-        from ...sim._filter import correct_batch, physical_batch
-        from ...sim._integrate import call_kernel, run_batch_serial
-        from ...sim._layout import I_GUST, N_OUT, N_STATE
-
-        ns = len(self.states)
-        B = 2 * ns
-        th = np.repeat(np.asarray(theta, float)[None, :], B, axis=0)
-        x0 = None if x0_offsets is None else np.repeat(np.asarray(x0_offsets, float)[None, :self._n_inner_x0], B, axis=0)
-        setup = self.inner.batch_setup(th, np.full(B, m, dtype=np.int64), x0)
-        if setup.run.size != B:
+        setup = self.inner.batch_setup(np.asarray(theta, float)[None, :], np.array([m], dtype=np.int64),
+                                       None if x0_offsets is None else np.asarray(x0_offsets, float)[None, :self._n_inner_x0])
+        if setup.run.size != 1:
             raise EstimationError(f"maneuver {self.maneuver_ids[m]!r}: the trim for the filter's linearization "
                                   f"failed: {setup.reasons[0]}")
         a = self.inner.kernel_arrays(setup)
-        X = a.X0.copy()
-        U2 = np.ascontiguousarray(a.U[a.which, :2])
+        ng = sum(self._gust_order)
+        Phi, C = self._linearize_at(a, m, a.X0, np.zeros((1, ng)), np.array([0]))
+        return Phi[0], C[0]
+
+    def linearize_along(self, theta: np.ndarray, m: int, traj: FilterTrajectory, row: int,
+                        x0_offsets: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(Φ_k, C_k) at every sample k of maneuver *m* but the last, linearized at the predicted
+        states of row *row* of a filter run (:meth:`run_with_states`): one batched simulator
+        step per sample and perturbed filter state, as :meth:`linearize`.  Shapes (n-1, ns, ns)
+        and (n-1, ny, ns)."""
+        setup = self.inner.batch_setup(np.asarray(theta, float)[None, :], np.array([m], dtype=np.int64),
+                                       None if x0_offsets is None else np.asarray(x0_offsets, float)[None, :self._n_inner_x0])
+        if setup.run.size != 1:
+            raise EstimationError(f"maneuver {self.maneuver_ids[m]!r}: the trim for the filter's linearization "
+                                  f"failed: {setup.reasons[0]}")
+        a = self.inner.kernel_arrays(setup)
+        n = int(self.inner._inputs[m].n)
+        X = np.ascontiguousarray(traj.states[row, :n - 1])
+        G = np.ascontiguousarray(traj.gust[row, :n - 1])
+        if not (np.all(np.isfinite(X)) and np.all(np.isfinite(G))):
+            raise EstimationError(f"maneuver {self.maneuver_ids[m]!r}: the filter run to linearize along diverged")
+        return self._linearize_at(a, m, X, G, np.arange(n - 1))
+
+    def _linearize_at(self, a: Any, m: int, X_ref: np.ndarray, G_ref: np.ndarray,
+                      ks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(Φ, C) at the reference points j: simulator state ``X_ref[j]`` and gust states
+        ``G_ref[j]`` at sample ``ks[j]`` of maneuver *m* (*a*: the kernel arrays of one
+        trajectory of it); each filter state perturbed both ways, all points' perturbations in
+        one batched one-step run."""
+        from ...sim._filter import correct_batch, physical_batch
+        from ...sim._layout import I_GUST, N_OUT, N_STATE
+        from ...sim.simulate import run_kernel
+
+        ns = len(self.states)
+        S = len(ks)
+        B = 2 * ns * S
+        gs = self.gust_systems[m]
+        n = int(a.nsamp[a.which[0]])
+        k1 = np.minimum(ks + 1, n - 1)
+        Uset = a.U[a.which[0]]
+        # every point's inputs over its step, the reference gust added (it varies linearly
+        # over the step, as in the filter)
+        U2p = np.stack([Uset[ks], Uset[k1]], axis=1)  # (S, 2, N_IN)
+        U2p[:, 0, I_GUST:I_GUST + 3] += G_ref @ gs.C.T
+        U2p[:, 1, I_GUST:I_GUST + 3] += G_ref @ (gs.C @ gs.Phi).T
+        OVset = a.OV[a.which[0]]
+        n_ov = OVset.shape[0]
+        OV2p = np.stack([OVset[np.minimum(ks, n_ov - 1)], OVset[np.minimum(k1, n_ov - 1)]], axis=1)
+        rep = 2 * ns
+        U2 = np.repeat(U2p, rep, axis=0)
+        OV2 = np.ascontiguousarray(np.repeat(OV2p, rep, axis=0))
+        X = np.repeat(np.asarray(X_ref, float), rep, axis=0)
         # the states are measured against the unperturbed gust: a gust perturbation moves the air,
         # not the aircraft (the coordinates in which the filter corrects, see filter_batch)
-        U_ref = np.ascontiguousarray(a.U[a.which, 1])
-        OV2 = np.ascontiguousarray(a.OV[a.which, :2]) if a.OV.shape[1] >= 2 else np.repeat(a.OV[a.which], 2, axis=1)
+        U_ref = np.ascontiguousarray(U2[:, 1].copy())
         D = np.zeros((B, len(PHYSICAL_STATES)))
         h = np.array([_STEP.get(s, _STEP_GUST2) for s in self.states])
-        gs = self.gust_systems[m]
         for i, s in enumerate(self.states):
-            for sg, row in ((1.0, 2 * i), (-1.0, 2 * i + 1)):
+            for sg, off in ((1.0, 2 * i), (-1.0, 2 * i + 1)):
+                rows = slice(off, B, rep)
                 if i < self._n_phys:
-                    D[row, PHYSICAL_STATES.index(s)] = sg * h[i]
+                    D[rows, PHYSICAL_STATES.index(s)] = sg * h[i]
                 else:  # a gust state: the gust velocity it makes now and one step on
                     gi = i - self._n_phys
-                    U2[row, 0, I_GUST:I_GUST + 3] += sg * h[i] * gs.C[:, gi]
-                    U2[row, 1, I_GUST:I_GUST + 3] += sg * h[i] * (gs.C @ gs.Phi[:, gi])
+                    U2[rows, 0, I_GUST:I_GUST + 3] += sg * h[i] * gs.C[:, gi]
+                    U2[rows, 1, I_GUST:I_GUST + 3] += sg * h[i] * (gs.C @ gs.Phi[:, gi])
+        U2 = np.ascontiguousarray(U2)
         correct_batch(X, np.ascontiguousarray(U2[:, 0]), D, self._mask)
         states = np.empty((B, 2, N_STATE))
         outs = np.empty((B, 2, N_OUT))
         status = np.zeros(B, dtype=np.int64)
-        call_kernel(run_batch_serial, X, U2, OV2, a.mask, np.full(B, 2, dtype=np.int64),
-                    np.ascontiguousarray(a.dt[a.which]), np.arange(B, dtype=np.int64), a.substeps, a.thetas, a.active,
-                    a.ca, a.ac, *a.thrust, states, outs, status, status.copy(), np.empty((B, 0)))
+        rows0 = np.zeros(B, dtype=np.int64)
+        run_kernel((X, U2, OV2, a.mask, np.full(B, 2, dtype=np.int64), np.full(B, float(a.dt[a.which[0]])),
+                    np.arange(B, dtype=np.int64), a.substeps, np.ascontiguousarray(a.thetas[rows0]),
+                    np.ascontiguousarray(a.active[rows0]), a.ca, a.ac, *a.thrust, states, outs, status,
+                    np.zeros(B, dtype=np.int64)))
         if np.any(status != 0):
             raise EstimationError(f"maneuver {self.maneuver_ids[m]!r}: the filter's linearization step diverged")
         phys1 = np.empty((B, len(PHYSICAL_STATES)))
         physical_batch(np.ascontiguousarray(states[:, 1]), U_ref, phys1)
-        Phi = np.zeros((ns, ns))
-        C = np.zeros((len(self.output_names), ns))
+        ny = len(self.output_names)
+        Phi = np.zeros((S, ns, ns))
+        C = np.zeros((S, ny, ns))
+        wrap_x = np.array([s in ("phi", "psi") for s in self.states[:self._n_phys]])
         for i in range(ns):
-            dphys = phys1[2 * i, self._phys] - phys1[2 * i + 1, self._phys]
-            for j, s in enumerate(self.states[:self._n_phys]):
-                if s in ("phi", "psi"):
-                    dphys[j] = (dphys[j] + math.pi) % (2 * math.pi) - math.pi
-            Phi[:self._n_phys, i] = dphys / (2 * h[i])
-            dy = outs[2 * i, 0, self._oi] - outs[2 * i + 1, 0, self._oi]
-            dy[self._wrap] = (dy[self._wrap] + math.pi) % (2 * math.pi) - math.pi
-            C[:, i] = dy / (2 * h[i])
-        Phi[self._n_phys:, self._n_phys:] = gs.Phi
+            plus, minus = slice(2 * i, B, rep), slice(2 * i + 1, B, rep)
+            dphys = phys1[plus][:, self._phys] - phys1[minus][:, self._phys]
+            dphys[:, wrap_x] = (dphys[:, wrap_x] + math.pi) % (2 * math.pi) - math.pi
+            Phi[:, :self._n_phys, i] = dphys / (2 * h[i])
+            dy = outs[plus, 0][:, self._oi] - outs[minus, 0][:, self._oi]
+            dy[:, self._wrap] = (dy[:, self._wrap] + math.pi) % (2 * math.pi) - math.pi
+            C[:, :, i] = dy / (2 * h[i])
+        Phi[:, self._n_phys:, self._n_phys:] = gs.Phi
         return Phi, C
 
     def process_noise_q(self, m: int, intensities: Mapping[str, float]) -> np.ndarray:
@@ -614,15 +673,17 @@ def fit_filter_error_6dof(est: Any, model: Any, maneuvers: Sequence[Any], aircra
     R_m = _noise_floor(prob, M)
     if res is not None and np.all(np.asarray(res.noise_std).shape[-1:] == (ny,)):
         R_m = np.minimum(R_m, np.asarray(res.noise_std, float).reshape(-1, ny).mean(axis=0) ** 2)
+    time_varying = est.filter_gain == "time-varying" and bool(pn) and not fixed_zero
     for it in range(len(passes), max(int(est.filter_passes), 1) + len(passes)):
         if message:
             break
         x0 = _x0_of(res, prob, M) if res is not None else None
         lin = [prob.linearize(theta, m, None if x0 is None else x0[m]) for m in range(M)]
+        along = _along(prob, lin, theta, x0, sig, R_m) if time_varying else None
         if pn and not fixed_zero:
-            sig, sig_std, R_m = _noise_step(prob, lin, theta, x0, sig, R_m)
-        filters = _filters(prob, lin, sig, R_m)
-        prob.gains = [f.K for f in filters]
+            sig, sig_std, R_m = _noise_step(prob, lin, theta, x0, sig, R_m, along)
+        filters = _filters(prob, lin, sig, R_m, along)
+        prob.gains = [f.gain for f in filters]
         old = None if res is None else (np.asarray(res.increment, float).copy(), np.asarray(res.std, float).copy())
         res = inner_est.fit_problem(prob, model2, start=z)
         z = np.concatenate([np.asarray(res.increment, float), np.asarray(res.nuisance, float)])
@@ -654,12 +715,11 @@ def fit_filter_error_6dof(est: Any, model: Any, maneuvers: Sequence[Any], aircra
                               "unit": "m/s" if s in GUST_STATES else "per sqrt(s)"} for s in pn},
         "gust_scale_length_m": prob.gust_scale_length,
         "gust_model": prob.gust_model,
+        "filter_gain": "time-varying" if time_varying else "steady",
         "filter_states": list(prob.states),
         "measurement_noise_std": {o: float(math.sqrt(R_m[j])) for j, o in enumerate(est.outputs)},
-        "maneuvers": {mid: {"innovation_std": {o: float(math.sqrt(max(f.R[j, j], 0.0))) for j, o in enumerate(est.outputs)},
-                            "KC": {s: float(v) for s, v in zip(f.states, f.KC, strict=True)},
-                            "gain": f.K.tolist(), "riccati": f.method}
-                      for mid, f in zip(prob.maneuver_ids, filters, strict=True)} if filters else {},
+        "maneuvers": {mid: _filter_json(f, est.outputs) for mid, f in zip(prob.maneuver_ids, filters, strict=True)}
+        if filters else {},
         "passes": passes,
         "converged": bool(converged),
     }
@@ -678,15 +738,44 @@ def fit_filter_error_6dof(est: Any, model: Any, maneuvers: Sequence[Any], aircra
     return out
 
 
+def _filter_json(f: ManeuverFilter, outputs: Sequence[str]) -> dict[str, Any]:
+    """One maneuver's filter in the result's JSON: the innovations' σ (their mean over the
+    samples for a time-varying gain), diag(K C) and the gain at the start (and diag(K C)'s
+    range over the samples)."""
+    d: dict[str, Any] = {"innovation_std": {o: float(math.sqrt(max(v, 0.0)))
+                                            for o, v in zip(outputs, _mean_diag(f.innovation_cov), strict=True)},
+                         "KC": {s: float(v) for s, v in zip(f.states, f.KC, strict=True)},
+                         "gain": f.K.tolist(), "riccati": f.method}
+    if f.KC_seq is not None:
+        d["KC_range"] = {s: [float(lo), float(hi)] for s, lo, hi in
+                         zip(f.states, f.KC_seq.min(axis=0), f.KC_seq.max(axis=0), strict=True)}
+    return d
+
+
 def filter_problem_at(est: Any, result: Any, inner: Any) -> tuple[FilterErrorSimProblem, Any]:
     """The filter problem of a filter-error *result* on the simulation problem *inner* (the same
     maneuvers, or the same with other data) with the result's gains, and the estimator of its
-    parameter step: what output error's data sensitivities and simulated outputs run on."""
+    parameter step: what output error's data sensitivities and simulated outputs run on.  A
+    steady gain is the result's own; a time-varying one is computed again from the result's
+    noise model and parameters along the filter on *inner*'s data."""
     fe = result.filter_error
     pn = tuple(fe["process_noise"])
     prob = FilterErrorSimProblem(inner, est.outputs, pn, output_biases=est.output_biases,
                                  gust_scale_length=float(fe["gust_scale_length_m"]),
                                  gust_model=str(fe.get("gust_model", "first-order")))
+    if fe.get("filter_gain", "steady") == "time-varying":
+        for mid in prob.maneuver_ids:
+            if mid not in fe["maneuvers"]:
+                raise EstimationError(f"maneuver {mid!r} was not fitted by this filter-error result "
+                                      f"(fitted: {sorted(fe['maneuvers'])})")
+        M = len(prob.maneuver_ids)
+        theta = _theta_of(result, prob)
+        x0 = _x0_of(result, prob, M)
+        sig = {s: float(v["value"]) for s, v in fe["process_noise"].items()}
+        R_m = np.array([float(fe["measurement_noise_std"][o]) ** 2 for o in est.outputs])
+        lin = [prob.linearize(theta, m, x0[m]) for m in range(M)]
+        prob.gains = [f.gain for f in _filters(prob, lin, sig, R_m, _along(prob, lin, theta, x0, sig, R_m))]
+        return prob, replace_estimator(est, prob)
     gains = []
     for mid in prob.maneuver_ids:
         if mid not in fe["maneuvers"]:
@@ -707,7 +796,8 @@ def replace_estimator(est: Any, prob: FilterErrorSimProblem) -> Any:
     from ..output_error.estimator import OutputErrorEstimator
 
     kw = dict(est.settings())
-    for k in ("method", "process_noise", "process_noise_start", "gust_scale_length", "gust_model", "filter_passes"):
+    for k in ("method", "process_noise", "process_noise_start", "gust_scale_length", "gust_model", "filter_passes",
+              "filter_gain"):
         kw.pop(k, None)
     kw["initial_states"] = list(est.initial_states) + [f"bias_{o}" for o in prob.bias_outputs]
     kw["output_biases"] = ()
@@ -723,14 +813,20 @@ def _bias_name(n: str) -> str:
 
 
 def _x0_of(res: Any, prob: FilterErrorSimProblem, M: int) -> np.ndarray:
-    """Per maneuver the full initial-state offsets (inner states and biases) of a result."""
+    """Per maneuver the full initial-state offsets (inner states and biases) of a result (of
+    the parameter step, or the final one with its output biases named ``bias.<output>@m``)."""
     names = prob.initial_state_names
     out = np.zeros((M, len(names)))
     for n, v in zip(res.nuisance_names, res.nuisance, strict=True):
-        if not n.startswith("x0."):
+        if n.startswith("x0."):
+            s, mid = n[3:].rsplit("@", 1)
+        elif n.startswith("bias."):
+            s, mid = n[5:].rsplit("@", 1)
+            s = f"bias_{s}"
+        else:
             continue
-        s, mid = n[3:].rsplit("@", 1)
-        out[prob.maneuver_ids.index(mid), names.index(s)] = float(v)
+        if mid in prob.maneuver_ids and s in names:
+            out[prob.maneuver_ids.index(mid), names.index(s)] = float(v)
     return out
 
 
@@ -769,25 +865,58 @@ def _innovation_var(innov: np.ndarray, prob: FilterErrorSimProblem, M: int) -> n
     return np.maximum(ss / np.maximum(n, 1), 1e-16)
 
 
+Along = Sequence[tuple[np.ndarray, np.ndarray]] | None
+
+
 def _filters(prob: FilterErrorSimProblem, lin: Sequence[tuple[np.ndarray, np.ndarray]], sig: Mapping[str, float],
-             R_m: np.ndarray) -> list[ManeuverFilter]:
+             R_m: np.ndarray, along: Along = None) -> list[ManeuverFilter]:
+    """Per maneuver the steady filter of its start linearization *lin*; with *along* (Φ_k, C_k
+    at every sample) also the time-varying gain, its covariance started at the steady one."""
+    from ._gain_sequence import gain_sequence
+
     out = []
     for m, (Phi, C) in enumerate(lin):
         Q = prob.process_noise_q(m, sig)
         P, K, how = steady_gain(Phi, C, Q, R_m)
-        out.append(ManeuverFilter(prob.states, Phi, C, Q, R_m.copy(), P, K, how))
+        f = ManeuverFilter(prob.states, Phi, C, Q, R_m.copy(), P, K, how)
+        if along is not None:
+            Phis, Cs = along[m]
+            n = Phis.shape[0] + 1
+            Ks = np.empty((n, K.shape[0], K.shape[1]))
+            Ss = np.empty((n, C.shape[0], C.shape[0]))
+            gain_sequence(np.ascontiguousarray(Phis), np.ascontiguousarray(Cs), Q, np.asarray(R_m, float), P, Ks, Ss)
+            KC = np.einsum("kij,kji->ki", Ks, np.concatenate([Cs, Cs[-1:]]))
+            f = replace(f, K_seq=Ks, S_seq=Ss, KC_seq=KC, method=f"{how}+time-varying")
+        out.append(f)
     return out
 
 
+def _along(prob: FilterErrorSimProblem, lin: Sequence[tuple[np.ndarray, np.ndarray]], theta: np.ndarray,
+           x0: np.ndarray | None, sig: Mapping[str, float], R_m: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(Φ_k, C_k) of every maneuver at every sample, linearized at the predicted states of the
+    steady filter of these noise parameters (one filter run, then one batched step per
+    maneuver)."""
+    M = len(prob.maneuver_ids)
+    fl = _filters(prob, lin, sig, R_m)
+    batch, _, traj = prob.run_with_states(np.repeat(theta[None, :], M, axis=0), np.arange(M), x0,
+                                          gains=[f.K for f in fl])
+    for m in range(M):
+        if batch.diverged[m]:
+            raise EstimationError(f"maneuver {prob.maneuver_ids[m]!r}: the filter run to linearize along diverged "
+                                  f"({batch.reasons[m]})")
+    return [prob.linearize_along(theta, m, traj, m, None if x0 is None else x0[m]) for m in range(M)]
+
+
 def _noise_step(prob: FilterErrorSimProblem, lin: Sequence[tuple[np.ndarray, np.ndarray]], theta: np.ndarray,
-                x0: np.ndarray | None, sig: Mapping[str, float],
-                R_m: np.ndarray) -> tuple[dict[str, float], dict[str, float], np.ndarray]:
+                x0: np.ndarray | None, sig: Mapping[str, float], R_m: np.ndarray,
+                along: Along = None) -> tuple[dict[str, float], dict[str, float], np.ndarray]:
     """The process-noise intensities and the measurement-noise variances at fixed parameters
     (module docstring): Fisher scoring in their logarithms on the negative log-likelihood of
     the innovations.  The gradient and the information matrix
     ``Σ_k ∂εᵀ/∂pᵢ R⁻¹ ∂ε/∂pⱼ + ½ N tr(R⁻¹ ∂R/∂pᵢ R⁻¹ ∂R/∂pⱼ)`` come from central differences
     of the innovations and of their covariance R = C P Cᵀ + R_m, the nominal and every
-    perturbed filter in one batched run; a step that raises the cost is halved."""
+    perturbed filter in one batched run; a step that raises the cost is halved.  With a
+    time-varying gain (*along*) R is the innovation covariance of every sample."""
     pn = prob.process_noise
     M = len(prob.maneuver_ids)
     nf = len(pn)
@@ -795,10 +924,10 @@ def _noise_step(prob: FilterErrorSimProblem, lin: Sequence[tuple[np.ndarray, np.
     # start the measurement noise where the innovations put it for these intensities,
     # R_m = R̂ − C P Cᵀ (one filter run): the scoring then has the ridge between process and
     # measurement noise to walk, not the way there
-    fl = _filters(prob, lin, sig, R_m)
-    _, innov = prob.run(np.repeat(theta[None, :], M, axis=0), np.arange(M), x0, gains=[f.K for f in fl])
+    fl = _filters(prob, lin, sig, R_m, along)
+    _, innov = prob.run(np.repeat(theta[None, :], M, axis=0), np.arange(M), x0, gains=[f.gain for f in fl])
     Rhat = _innovation_var(innov, prob, M)
-    CPC = np.mean([np.diag(f.C @ f.P @ f.C.T) for f in fl], axis=0)
+    CPC = np.mean([_mean_diag(f.innovation_cov) - f.R_m for f in fl], axis=0)
     R_m = np.maximum(Rhat - CPC, 0.05 * Rhat)
     lo = np.concatenate([np.full(nf, math.log(1e-6)), np.log(np.maximum(R_m, 1e-30)) - 12.0])
     hi = np.concatenate([np.full(nf, math.log(50.0)), np.log(np.maximum(R_m, 1e-30)) + 6.0])
@@ -816,7 +945,7 @@ def _noise_step(prob: FilterErrorSimProblem, lin: Sequence[tuple[np.ndarray, np.
                 q = x.copy()
                 q[i] += sg * hstep
                 pts.append(q)
-        J, eps, Rs, N = _likelihoods(prob, lin, theta, x0, np.array(pts), nf, M)
+        J, eps, Rs, N = _likelihoods(prob, lin, theta, x0, np.array(pts), nf, M, along)
         if not math.isfinite(J[0]) or J[0] > J_best + 1e-9 * abs(J_best):
             if float(np.max(np.abs(step))) < 1e-4:
                 break
@@ -827,13 +956,25 @@ def _noise_step(prob: FilterErrorSimProblem, lin: Sequence[tuple[np.ndarray, np.
         g = np.array([(J[1 + 2 * i] - J[2 + 2 * i]) / (2 * hstep) for i in range(n)])
         info = np.zeros((n, n))
         for m in range(M):
-            Rinv = np.linalg.inv(Rs[0][m])
             de = [(eps[1 + 2 * i][m] - eps[2 + 2 * i][m]) / (2 * hstep) for i in range(n)]
-            dR = [Rinv @ (Rs[1 + 2 * i][m] - Rs[2 + 2 * i][m]) / (2 * hstep) for i in range(n)]
-            for i in range(n):
-                for j in range(i, n):
-                    v = float(np.einsum("ka,ab,kb->", de[i], Rinv, de[j])) + 0.5 * N[m] * float(np.trace(dR[i] @ dR[j]))
-                    info[i, j] = info[j, i] = info[i, j] + v
+            if Rs[0][m].ndim == 2:
+                Rinv = np.linalg.inv(Rs[0][m])
+                dR = [Rinv @ (Rs[1 + 2 * i][m] - Rs[2 + 2 * i][m]) / (2 * hstep) for i in range(n)]
+                for i in range(n):
+                    for j in range(i, n):
+                        v = (float(np.einsum("ka,ab,kb->", de[i], Rinv, de[j]))
+                             + 0.5 * N[m] * float(np.trace(dR[i] @ dR[j])))
+                        info[i, j] = info[j, i] = info[i, j] + v
+            else:  # one covariance per sample (time-varying gain), over the samples with data
+                valid = _with_data(prob, m)
+                Rinv = np.linalg.inv(Rs[0][m][:valid.size])
+                dR = [(Rinv @ (Rs[1 + 2 * i][m] - Rs[2 + 2 * i][m])[:valid.size])[valid] / (2 * hstep)
+                      for i in range(n)]
+                for i in range(n):
+                    for j in range(i, n):
+                        v = (float(np.einsum("ka,kab,kb->", de[i], Rinv, de[j]))
+                             + 0.5 * float(np.einsum("kab,kba->", dR[i], dR[j])))
+                        info[i, j] = info[j, i] = info[i, j] + v
         try:
             step = -np.linalg.solve(info + 1e-9 * np.diag(np.diag(info) + 1e-12), g)
         except LinAlgError:
@@ -862,18 +1003,18 @@ def _noise_step(prob: FilterErrorSimProblem, lin: Sequence[tuple[np.ndarray, np.
 
 
 def _likelihoods(prob: FilterErrorSimProblem, lin: Sequence[tuple[np.ndarray, np.ndarray]], theta: np.ndarray,
-                 x0: np.ndarray | None, points: np.ndarray, nf: int,
-                 M: int) -> tuple[np.ndarray, list[list[np.ndarray]], list[list[np.ndarray]], list[int]]:
+                 x0: np.ndarray | None, points: np.ndarray, nf: int, M: int,
+                 along: Along = None) -> tuple[np.ndarray, list[list[np.ndarray]], list[list[np.ndarray]], list[int]]:
     """At each row of log noise parameters (intensities, then measurement-noise variances): the
     negative log-likelihood of the innovations, the innovations and their covariance per
     maneuver; one batched filter run.  Also the samples per maneuver."""
     pn = prob.process_noise
     gains, which, Rs = [], [], []
     for p in points:
-        fl = _filters(prob, lin, dict(zip(pn, np.exp(p[:nf]), strict=True)), np.exp(p[nf:]))
-        Rs.append([f.R for f in fl])
+        fl = _filters(prob, lin, dict(zip(pn, np.exp(p[:nf]), strict=True)), np.exp(p[nf:]), along)
+        Rs.append([f.innovation_cov for f in fl])
         for m in range(M):
-            gains.append(fl[m].K)
+            gains.append(fl[m].gain)
             which.append(m)
     th = np.repeat(theta[None, :], len(which), axis=0)
     xx = None if x0 is None else x0[np.array(which)]
@@ -893,5 +1034,21 @@ def _likelihoods(prob: FilterErrorSimProblem, lin: Sequence[tuple[np.ndarray, np
             J[i] = np.inf
             continue
         R = Rs[i][m]
-        J[i] += 0.5 * float(np.einsum("ni,ij,nj->", e, np.linalg.inv(R), e)) + 0.5 * N[m] * float(np.linalg.slogdet(R)[1])
+        if R.ndim == 2:
+            J[i] += (0.5 * float(np.einsum("ni,ij,nj->", e, np.linalg.inv(R), e))
+                     + 0.5 * N[m] * float(np.linalg.slogdet(R)[1]))
+        else:
+            valid = _with_data(prob, m)
+            J[i] += (0.5 * float(np.einsum("ni,nij,nj->", e, np.linalg.inv(R[:n_m]), e))
+                     + 0.5 * float(np.sum(np.linalg.slogdet(R[:n_m][valid])[1])))
     return J, eps, Rs, N
+
+
+def _with_data(prob: FilterErrorSimProblem, m: int) -> np.ndarray:
+    """The samples of maneuver *m* with a measurement (bool, n)."""
+    return np.isfinite(np.asarray(prob.measured(m), float)).any(axis=1)
+
+
+def _mean_diag(R: np.ndarray) -> np.ndarray:
+    """The diagonal of a covariance, or its mean over samples of a covariance per sample."""
+    return np.diagonal(R, axis1=-2, axis2=-1).reshape(-1, R.shape[-1]).mean(axis=0)

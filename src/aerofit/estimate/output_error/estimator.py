@@ -80,6 +80,8 @@ __all__ = [
 ]
 
 _EPS = float(np.finfo(float).eps)
+#: Filter error's gains (``filter_gain``).
+FILTER_GAINS = ("steady", "time-varying")
 _REL_STEP = {"central": _EPS ** (1.0 / 3.0), "forward": math.sqrt(_EPS)}
 
 
@@ -752,6 +754,11 @@ class OutputErrorEstimator:
         order) or first order for every component.
     filter_passes : int
         Filter error: most passes of the noise step and the parameter step.
+    filter_gain : {"steady", "time-varying"}
+        Filter error: one steady-state gain per maneuver from the simulation linearized at its
+        start (the book's), or a gain per sample from the covariance propagated along the
+        simulation linearized at every predicted state (an extended Kalman filter's gain;
+        for maneuvers that move far from their start, at several times the cost).
     """
 
     def __init__(
@@ -780,6 +787,7 @@ class OutputErrorEstimator:
         gust_scale_length: float = 533.4,
         gust_model: str = "dryden",
         filter_passes: int = 8,
+        filter_gain: str = "steady",
     ) -> None:
         if method not in ("output-error", "filter-error"):
             raise EstimationError(f"method must be 'output-error' or 'filter-error', got {method!r}")
@@ -789,6 +797,9 @@ class OutputErrorEstimator:
         self.gust_scale_length = float(gust_scale_length)
         self.gust_model = gust_model
         self.filter_passes = int(filter_passes)
+        if filter_gain not in FILTER_GAINS:
+            raise EstimationError(f"filter_gain must be one of {FILTER_GAINS}, got {filter_gain!r}")
+        self.filter_gain = filter_gain
         if cost not in ("ml", "wls"):
             raise EstimationError(f"cost must be 'ml' or 'wls', got {cost!r}")
         if sensitivity not in _REL_STEP:
@@ -834,7 +845,8 @@ class OutputErrorEstimator:
                 "ml_rtol": self.ml_rtol,
                 **({"method": self.method, "process_noise": None if self.process_noise is None else list(self.process_noise),
                     "process_noise_start": dict(self.process_noise_start), "gust_scale_length": self.gust_scale_length,
-                    "gust_model": self.gust_model, "filter_passes": self.filter_passes} if self.method == "filter-error" else {})}
+                    "gust_model": self.gust_model, "filter_passes": self.filter_passes,
+                    "filter_gain": self.filter_gain} if self.method == "filter-error" else {})}
 
     # ---- entry points ------------------------------------------------------------------------
     def prepare_model(self, model: AeroModel) -> AeroModel:
