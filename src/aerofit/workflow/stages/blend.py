@@ -15,6 +15,9 @@ from .equation_error import model_name as ee_model_name
 from .output_error import model_name as oe_model_name
 
 
+ENVELOPE_VARIABLES = ("alpha", "mach")  # aerofit.aero.blend.attach_envelopes' default
+
+
 def model_name(campaign: str) -> str:
     return f"{campaign}-updated"
 
@@ -45,11 +48,14 @@ def run(ws: Workspace, baseline: AeroModel, options: BlendStageOptions) -> Stage
         ident = ws.stored_model(oe_name)
         geo = ws.aircraft.geometry
         datasets = []
+        # the envelopes bound alpha and Mach (attach_envelopes' variables) also where no term of
+        # the identified model varies with them (a model of constant derivatives)
+        needed = ident.required_variables() | set(ENVELOPE_VARIABLES)
         for mid in est_ids:
             m = ws.load(mid, RECONSTRUCTED)
             meta = m.meta.to_dict()
             chans = {k: m.data[k] for k in m.data}
-            datasets.append((compute_variables(chans, geo.b, geo.cbar, meta, ident.required_variables()), meta))
+            datasets.append((compute_variables(chans, geo.b, geo.cbar, meta, needed), meta))
         # a term no maneuver supports (an increment for a configuration not flown) kept its
         # a-priori value: it is held as such, and the baseline stays in charge there
         unsupported = []
@@ -57,13 +63,14 @@ def run(ws: Workspace, baseline: AeroModel, options: BlendStageOptions) -> Stage
             if t.fixed:
                 continue
             try:
-                attach_envelopes(AeroModel([t], ident.force_axes, ident.moment_axes, ident.name), datasets)
+                attach_envelopes(AeroModel([t], ident.force_axes, ident.moment_axes, ident.name), datasets,
+                                 ENVELOPE_VARIABLES)
             except DataError:
                 unsupported.append(t.name)
         if unsupported:
             ident = AeroModel([dc_replace(t, fixed=True) if t.name in unsupported else t for t in ident.terms],
                               ident.force_axes, ident.moment_axes, ident.name, ident.metadata)
-        ident = attach_envelopes(ident, datasets)
+        ident = attach_envelopes(ident, datasets, ENVELOPE_VARIABLES)
         res = blend(baseline, ident, options.band, name=name)
         version = ws.db.save_model(name, {"model": res.model.to_dict()}, run_id, parent=oe_name)
         ws.artifacts["blend"] = res
