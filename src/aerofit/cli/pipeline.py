@@ -111,6 +111,15 @@ def print_summary(result: Any) -> None:
         console.print(t)
     except KeyError:
         pass
+    skipped = result.skipped()
+    if skipped:
+        t = Table(title="not run: no data for them")
+        for c in ("stage", "what", "why"):
+            t.add_column(c)
+        for stage, per in skipped.items():
+            for what, why in per.items():
+                t.add_row(stage, what, why)
+        console.print(t)
     failures = result.failures()
     if failures:
         t = Table(title="left out or failed, per item (the run went on with the rest)")

@@ -13,6 +13,11 @@ subcommand calls too::
     validate        fly every maneuver with baseline and updated models; Theil F, Part 60 checks
     report          one self-contained HTML file
 
+A campaign of longitudinal-only records (:mod:`aerofit.preprocess.axes`) runs every stage on
+the longitudinal axis; what is made from the lateral axis alone (its equation-error fit, lateral
+output-error corrections, lateral-directional validation) is skipped, and each stage's summary
+says so under ``skipped`` (:meth:`PipelineResult.skipped`).
+
 Stored runs are reused when their inputs have not changed, and an interrupted per-maneuver stage
 is resumed (:mod:`aerofit.workflow.workspace`).  A stage that fails for one maneuver (a trim
 that does not exist, a diverging simulation, a calibration that does not converge) records that
@@ -37,7 +42,7 @@ from ..aero.model import AeroModel
 from ..parallel import Engine
 from . import stages
 from .spec import CampaignSpec
-from .workspace import StageRecord, Workspace, failures_of
+from .workspace import StageRecord, Workspace, failures_of, skipped_of
 
 log = logging.getLogger("aerofit.workflow")
 
@@ -81,11 +86,16 @@ class PipelineResult:
         """
         return {s.stage: per for s in self.stages if (per := failures_of(s))}
 
+    def skipped(self) -> dict[str, dict[str, str]]:
+        """What each stage did not do for want of data, ``{stage: {what: why}}`` (the lateral axis
+        of a longitudinal-only campaign); stages that did everything are left out."""
+        return {s.stage: per for s in self.stages if (per := skipped_of(s))}
+
     def to_dict(self) -> dict[str, Any]:
         return {"campaign": self.spec.name, "seconds": self.seconds, "report": str(self.report) if self.report else None,
                 "stages": [{"stage": s.stage, "run_id": s.run_id, "reused": s.reused, "seconds": s.seconds,
                             "summary": s.summary} for s in self.stages],
-                "failures": self.failures()}
+                "failures": self.failures(), "skipped": self.skipped()}
 
 
 def _start_kernel_warm_up() -> subprocess.Popen[bytes] | None:

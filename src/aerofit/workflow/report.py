@@ -874,7 +874,7 @@ def _left_out(db: Any, sources: Sequence[_OESource], warnings: Sequence[str], gr
     With *group*: the items of other maneuvers, of calibration blocks without one of the group's
     maneuvers (*members*) and of runs by hand on other groups are left out."""
     from .pipeline import STAGES
-    from .workspace import StageRecord, failures_of
+    from .workspace import StageRecord, failures_of, skipped_of
 
     items: list[str] = []
     all_ids = set(db.ids()) if members is not None else set()
@@ -889,6 +889,8 @@ def _left_out(db: Any, sources: Sequence[_OESource], warnings: Sequence[str], gr
                          + ("; shown is the run before it" if ok else "; nothing of it is shown"))
         if ok is None:
             continue
+        # not done for want of data (the lateral axis of a longitudinal-only campaign)
+        items += [f"{label}: {why}" for why in skipped_of(StageRecord(stage, ok[0], False, 0.0, ok[1])).values()]
         failed_blocks = set(ok[1].get("failed") or []) if stage == "calibrate" else set()
         for item, why in failures_of(StageRecord(stage, ok[0], False, 0.0, ok[1])).items():
             if members is not None and not _concerns(item, stage, ok[1], members, all_ids):

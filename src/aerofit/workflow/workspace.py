@@ -72,6 +72,12 @@ def failures_of(rec: StageRecord) -> dict[str, str]:
     return per
 
 
+def skipped_of(rec: StageRecord) -> dict[str, str]:
+    """What the stage of *rec* did not do for want of data (an axis, a whole stage), ``{what: why}``:
+    its summary's ``skipped`` (a longitudinal-only campaign's lateral axis)."""
+    return {str(k): str(v) for k, v in dict(rec.summary.get("skipped") or {}).items()}
+
+
 def fingerprint(*parts: Any) -> str:
     """A short content hash of JSON-able *parts* (what a stage's result depends on)."""
     text = json.dumps(parts, sort_keys=True, default=str)
@@ -155,6 +161,17 @@ class Workspace:
             return None
         return fingerprint(self.db.load_model(name))
 
+    def channels(self, mid: str, stages: Sequence[str]) -> set[str]:
+        """The channel names of *mid*'s revision from the first of *stages* (as :meth:`revision`), unread."""
+        return {c.name for c in self.revision(mid, stages).channels}
+
+    def longitudinal_only(self, ids: Sequence[str], stages: Sequence[str]) -> bool:
+        """True when every maneuver of *ids* (at least one) is longitudinal-only
+        (:func:`aerofit.preprocess.axes.longitudinal_only`): the campaign has no lateral data."""
+        from ..preprocess.axes import longitudinal_only
+
+        return bool(ids) and all(longitudinal_only(self.channels(i, stages)) for i in ids)
+
     def load(self, mid: str, stages: Sequence[str]) -> Any:
         return self.db.maneuver(mid, self.revision(mid, stages).rev)
 
@@ -230,4 +247,4 @@ class Workspace:
         return rec
 
 
-__all__ = ["RECONSTRUCTED", "StageRecord", "Workspace", "failures_of", "fingerprint"]
+__all__ = ["RECONSTRUCTED", "StageRecord", "Workspace", "failures_of", "fingerprint", "skipped_of"]

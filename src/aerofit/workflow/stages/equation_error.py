@@ -1,7 +1,12 @@
 """Equation error over the campaign's analysis groups: the base model on each axis's base group,
 frozen, then the configuration increments on the axis's other groups (names ending ``-lon`` /
 ``-lat``).  Stores every fit and the model ``NAME-ee``.  The band is the campaign's
-``[estimation] band_hz`` where given, else chosen per fit from the data (``"auto"``)."""
+``[estimation] band_hz`` where given, else chosen per fit from the data (``"auto"``).
+
+An axis no reconstructed maneuver has a coefficient of (the lateral axis of a campaign of
+longitudinal-only records, :mod:`aerofit.preprocess.axes`) is not fitted: the summary's
+``skipped`` names it and why, and ``NAME-ee`` has no terms of it (a-priori values are not
+identified results; the blend leaves that axis to the baseline)."""
 
 from __future__ import annotations
 
@@ -22,6 +27,23 @@ LATERAL_COEFFICIENTS = ("CY", "Cl", "Cn")
 AXES = {"longitudinal": LONGITUDINAL_COEFFICIENTS, "lateral": LATERAL_COEFFICIENTS}
 
 
+def skipped_axes(ws: Workspace) -> dict[str, str]:
+    """The axes no reconstructed maneuver has a coefficient of, each with why it is not fitted."""
+    from ...preprocess.axes import LATERAL_CHANNELS
+
+    have: set[str] = set()
+    for i in ws.ids_with(RECONSTRUCTED):
+        have |= ws.channels(i, RECONSTRUCTED)
+    out = {}
+    for ax, coefs in AXES.items():
+        if not have & set(coefs):
+            why = f"no reconstructed maneuver has {', '.join(coefs)}"
+            if ax == "lateral":
+                why += f" (longitudinal-only records: none of {', '.join(LATERAL_CHANNELS)} recorded)"
+            out[ax] = f"{ax} axis not fitted: {why}"
+    return out
+
+
 def groups_of_axis(ws: Workspace, axis: str, options: EquationErrorStageOptions) -> list[str]:
     """The base group of *axis* first, then the axis's other groups in name order."""
     suffix = "-lon" if axis == "longitudinal" else "-lat"
@@ -38,8 +60,10 @@ def estimation_ids(ws: Workspace, group: str, options: EquationErrorStageOptions
 
 
 def all_estimation_ids(ws: Workspace, options: EquationErrorStageOptions) -> list[str]:
-    """Every maneuver the stage fits, over both axes (sorted)."""
-    return sorted({i for ax in AXES for g in groups_of_axis(ws, ax, options) for i in estimation_ids(ws, g, options)})
+    """Every maneuver the stage fits, over the axes it fits (sorted)."""
+    skipped = skipped_axes(ws)
+    return sorted({i for ax in AXES if ax not in skipped for g in groups_of_axis(ws, ax, options)
+                   for i in estimation_ids(ws, g, options)})
 
 
 def model_name(campaign: str) -> str:
@@ -57,7 +81,11 @@ def run(ws: Workspace, model: AeroModel, options: EquationErrorStageOptions) -> 
     # on noisy records
     band: float | Literal["auto"] | None = (
         "auto" if options.band_hz in (None, "auto") else None if options.band_hz == "none" else float(options.band_hz))
-    groups = {ax: groups_of_axis(ws, ax, options) for ax in AXES}
+    skipped = skipped_axes(ws)
+    if len(skipped) == len(AXES):
+        raise AerofitError("equation error: no reconstructed maneuver has a coefficient to fit ("
+                           + "; ".join(skipped.values()) + "): run the reconstruct stage first")
+    groups = {ax: groups_of_axis(ws, ax, options) for ax in AXES if ax not in skipped}
     all_ids = sorted({i for gs in groups.values() for g in gs for i in estimation_ids(ws, g, options)})
     fp = fingerprint("equation_error", ws.data_state(all_ids, RECONSTRUCTED), model.to_dict(), groups,
                      list(options.uncertainty), band)
@@ -66,7 +94,13 @@ def run(ws: Workspace, model: AeroModel, options: EquationErrorStageOptions) -> 
     def body(run_id: str) -> dict[str, Any]:
         current = model
         out: dict[str, Any] = {"groups": {}, "increments": [], "fits": {}}
+        if skipped:
+            out["skipped"] = dict(skipped)
+            for why in skipped.values():
+                log.info("equation error: %s", why)
         for ax, coefs in AXES.items():
+            if ax in skipped:
+                continue
             data, fitted = {}, {}
             for g in groups[ax]:
                 ms = [ws.load(i, RECONSTRUCTED) for i in estimation_ids(ws, g, options)]
@@ -93,6 +127,11 @@ def run(ws: Workspace, model: AeroModel, options: EquationErrorStageOptions) -> 
                     out["fits"].setdefault(g, {})[c] = r.to_dict()
             out["increments"] += [i.to_dict() for i in wf.increments]
             out["groups"][ax] = groups[ax]
+        dropped = [t.name for t in current.terms if any(t.coefficient in AXES[ax] for ax in skipped)]
+        if dropped:  # the structure's terms of an axis without data: not identified, not kept
+            current = AeroModel([t for t in current.terms if t.name not in dropped], current.force_axes,
+                                current.moment_axes, current.name, current.metadata)
+            out["skipped"]["terms"] = f"{', '.join(dropped)}: not in {name} (no data for their axis)"
         version = ws.db.save_model(name, {"model": current.to_dict()}, run_id)
         out["model"] = {"name": name, "version": version}
         return out

@@ -1,5 +1,7 @@
 """Validation: fly every PID maneuver with the baseline and the updated model in its calibrated
-wind, score each against flight (Theil F, Part 60 tolerances), held-out maneuvers apart."""
+wind, score each against flight (Theil F, Part 60 tolerances), held-out maneuvers apart.  A
+campaign of longitudinal-only records is scored on the longitudinal axis; the summary's
+``skipped`` says why the lateral-directional one is not."""
 
 from __future__ import annotations
 
@@ -36,6 +38,10 @@ def run(ws: Workspace, baseline: AeroModel, options: ValidateStageOptions, model
         d = res.to_dict()
         for v in d["maneuvers"]:
             ws.db.save_result(run_id, f"validate/{v['maneuver']}", v)
-        return {"summary": d["summary"], "summary_holdout": d["summary_holdout"], "holdout": holdout}
+        skipped = ({"lateral-directional": "lateral-directional validation not scored: the records are "
+                                           "longitudinal-only (no lateral channels)"}
+                   if ws.longitudinal_only(pid, RECONSTRUCTED) else {})
+        return {"summary": d["summary"], "summary_holdout": d["summary_holdout"], "holdout": holdout,
+                **({"skipped": skipped} if skipped else {})}
 
     return ws.stage("validate", fp, body)
