@@ -14,7 +14,6 @@ from ..workspace import RECONSTRUCTED, StageRecord, Workspace, fingerprint
 from .equation_error import model_name as ee_model_name
 from .output_error import model_name as oe_model_name
 
-
 ENVELOPE_VARIABLES = ("alpha", "mach")  # aerofit.aero.blend.attach_envelopes' default
 
 

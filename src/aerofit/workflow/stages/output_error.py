@@ -22,8 +22,7 @@ from .equation_error import model_name as ee_model_name
 # six-degree-of-freedom trim (aileron and rudder trimmed against the roll-off bias), flown in each
 # maneuver's calibrated wind history (block wind and estimated slow gusts)
 SIM_OPTIONS: dict[str, Any] = {"trim": "general", "calibrated_wind": True}
-
-
+# outputs of the lateral motion: left out where longitudinal-only records do not have them
 LATERAL_OUTPUTS = ("beta", "p", "r", "phi", "psi", "ay")
 
 
