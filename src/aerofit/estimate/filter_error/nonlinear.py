@@ -513,12 +513,7 @@ class FilterErrorSimProblem:
     def linearize(self, theta: np.ndarray, m: int, x0_offsets: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(Φ, C) of the filter states at the start of maneuver *m*: one batched simulator step
         of the start state with each filter state perturbed both ways (central differences)."""
-        setup = self.inner.batch_setup(np.asarray(theta, float)[None, :], np.array([m], dtype=np.int64),
-                                       None if x0_offsets is None else np.asarray(x0_offsets, float)[None, :self._n_inner_x0])
-        if setup.run.size != 1:
-            raise EstimationError(f"maneuver {self.maneuver_ids[m]!r}: the trim for the filter's linearization "
-                                  f"failed: {setup.reasons[0]}")
-        a = self.inner.kernel_arrays(setup)
+        a = self._one_trajectory(theta, m, x0_offsets)
         ng = sum(self._gust_order)
         Phi, C = self._linearize_at(a, m, a.X0, np.zeros((1, ng)), np.array([0]))
         return Phi[0], C[0]
@@ -529,18 +524,22 @@ class FilterErrorSimProblem:
         states of row *row* of a filter run (:meth:`run_with_states`): one batched simulator
         step per sample and perturbed filter state, as :meth:`linearize`.  Shapes (n-1, ns, ns)
         and (n-1, ny, ns)."""
-        setup = self.inner.batch_setup(np.asarray(theta, float)[None, :], np.array([m], dtype=np.int64),
-                                       None if x0_offsets is None else np.asarray(x0_offsets, float)[None, :self._n_inner_x0])
-        if setup.run.size != 1:
-            raise EstimationError(f"maneuver {self.maneuver_ids[m]!r}: the trim for the filter's linearization "
-                                  f"failed: {setup.reasons[0]}")
-        a = self.inner.kernel_arrays(setup)
+        a = self._one_trajectory(theta, m, x0_offsets)
         n = int(self.inner._inputs[m].n)
         X = np.ascontiguousarray(traj.states[row, :n - 1])
         G = np.ascontiguousarray(traj.gust[row, :n - 1])
         if not (np.all(np.isfinite(X)) and np.all(np.isfinite(G))):
             raise EstimationError(f"maneuver {self.maneuver_ids[m]!r}: the filter run to linearize along diverged")
         return self._linearize_at(a, m, X, G, np.arange(n - 1))
+
+    def _one_trajectory(self, theta: np.ndarray, m: int, x0_offsets: np.ndarray | None) -> Any:
+        """The kernel arrays of maneuver *m* from its start at *theta* (the linearizations')."""
+        setup = self.inner.batch_setup(np.asarray(theta, float)[None, :], np.array([m], dtype=np.int64),
+                                       None if x0_offsets is None else np.asarray(x0_offsets, float)[None, :self._n_inner_x0])
+        if setup.run.size != 1:
+            raise EstimationError(f"maneuver {self.maneuver_ids[m]!r}: the trim for the filter's linearization "
+                                  f"failed: {setup.reasons[0]}")
+        return self.inner.kernel_arrays(setup)
 
     def _linearize_at(self, a: Any, m: int, X_ref: np.ndarray, G_ref: np.ndarray,
                       ks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
