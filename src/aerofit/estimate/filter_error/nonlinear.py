@@ -912,9 +912,10 @@ def _noise_step(prob: FilterErrorSimProblem, lin: Sequence[tuple[np.ndarray, np.
     """The process-noise intensities and the measurement-noise variances at fixed parameters
     (module docstring): Fisher scoring in their logarithms on the negative log-likelihood of
     the innovations.  The gradient and the information matrix
-    ``Σ_k ∂εᵀ/∂pᵢ R⁻¹ ∂ε/∂pⱼ + ½ N tr(R⁻¹ ∂R/∂pᵢ R⁻¹ ∂R/∂pⱼ)`` come from central differences
-    of the innovations and of their covariance R = C P Cᵀ + R_m, the nominal and every
-    perturbed filter in one batched run; a step that raises the cost is halved.  With a
+    ``Σ_k ∂εᵀ/∂pᵢ R⁻¹ ∂ε/∂pⱼ + ½ N tr(R⁻¹ ∂R/∂pᵢ R⁻¹ ∂R/∂pⱼ)`` are written with the
+    sensitivities of the innovations, by forward differences (the nominal and every perturbed
+    filter in one batched run), and those of their covariance R = C P Cᵀ + R_m, by central
+    differences (no simulation); a step that raises the cost is halved.  With a
     time-varying gain (*along*) R is the innovation covariance of every sample."""
     pn = prob.process_noise
     M = len(prob.maneuver_ids)
@@ -938,12 +939,9 @@ def _noise_step(prob: FilterErrorSimProblem, lin: Sequence[tuple[np.ndarray, np.
     J_best = math.inf
     step = np.zeros(n)
     for it in range(20):
-        pts = [x]
-        for i in range(n):
-            for sg in (1.0, -1.0):
-                q = x.copy()
-                q[i] += sg * hstep
-                pts.append(q)
+        # the nominal and each parameter perturbed forward are filtered (one batched run); the
+        # innovation covariances, which need no simulation, are differenced centrally
+        pts = [x] + [x + hstep * e for e in np.eye(n)]
         J, eps, Rs, N = _likelihoods(prob, lin, theta, x0, np.array(pts), nf, M, along)
         if not math.isfinite(J[0]) or J[0] > J_best + 1e-9 * abs(J_best):
             if float(np.max(np.abs(step))) < 1e-4:
@@ -952,13 +950,20 @@ def _noise_step(prob: FilterErrorSimProblem, lin: Sequence[tuple[np.ndarray, np.
             x = np.clip(x - step, lo, hi)
             continue
         J_best = float(J[0])
-        g = np.array([(J[1 + 2 * i] - J[2 + 2 * i]) / (2 * hstep) for i in range(n)])
+        R_minus = [_innovation_covs(prob, lin, x - hstep * e, nf, along) for e in np.eye(n)]
+        g = np.zeros(n)
         info = np.zeros((n, n))
         for m in range(M):
-            de = [(eps[1 + 2 * i][m] - eps[2 + 2 * i][m]) / (2 * hstep) for i in range(n)]
+            E = eps[0][m]
+            de = [(eps[1 + i][m] - E) / hstep for i in range(n)]
             if Rs[0][m].ndim == 2:
                 Rinv = np.linalg.inv(Rs[0][m])
-                dR = [Rinv @ (Rs[1 + 2 * i][m] - Rs[2 + 2 * i][m]) / (2 * hstep) for i in range(n)]
+                dS = [(Rs[1 + i][m] - R_minus[i][m]) / (2 * hstep) for i in range(n)]
+                W = E @ Rinv
+                for i in range(n):
+                    g[i] += (float(np.einsum("ka,ka->", W, de[i])) - 0.5 * float(np.einsum("ka,ab,kb->", W, dS[i], W))
+                             + 0.5 * N[m] * float(np.trace(Rinv @ dS[i])))
+                dR = [Rinv @ d for d in dS]
                 for i in range(n):
                     for j in range(i, n):
                         v = (float(np.einsum("ka,ab,kb->", de[i], Rinv, de[j]))
@@ -967,8 +972,13 @@ def _noise_step(prob: FilterErrorSimProblem, lin: Sequence[tuple[np.ndarray, np.
             else:  # one covariance per sample (time-varying gain), over the samples with data
                 valid = _with_data(prob, m)
                 Rinv = np.linalg.inv(Rs[0][m][:valid.size])
-                dR = [(Rinv @ (Rs[1 + 2 * i][m] - Rs[2 + 2 * i][m])[:valid.size])[valid] / (2 * hstep)
-                      for i in range(n)]
+                dS = [((Rs[1 + i][m] - R_minus[i][m])[:valid.size])[valid] / (2 * hstep) for i in range(n)]
+                W = np.einsum("kab,kb->ka", Rinv, E)
+                Wv = W[valid]
+                for i in range(n):
+                    g[i] += (float(np.einsum("ka,ka->", W, de[i])) - 0.5 * float(np.einsum("ka,kab,kb->", Wv, dS[i], Wv))
+                             + 0.5 * float(np.einsum("kab,kba->", Rinv[valid], dS[i])))
+                dR = [Rinv[valid] @ d for d in dS]
                 for i in range(n):
                     for j in range(i, n):
                         v = (float(np.einsum("ka,kab,kb->", de[i], Rinv, de[j]))
@@ -999,6 +1009,13 @@ def _noise_step(prob: FilterErrorSimProblem, lin: Sequence[tuple[np.ndarray, np.
         sd = np.full(n, math.nan)
     sig_std = {s: float(math.exp(v) * e) for s, v, e in zip(pn, x[:nf], sd[:nf], strict=True)}
     return sig_new, sig_std, np.exp(x[nf:])
+
+
+def _innovation_covs(prob: FilterErrorSimProblem, lin: Sequence[tuple[np.ndarray, np.ndarray]], p: np.ndarray, nf: int,
+                     along: Along) -> list[np.ndarray]:
+    """Per maneuver the innovation covariance of the filter of log noise parameters *p*."""
+    fl = _filters(prob, lin, dict(zip(prob.process_noise, np.exp(p[:nf]), strict=True)), np.exp(p[nf:]), along)
+    return [f.innovation_cov for f in fl]
 
 
 def _likelihoods(prob: FilterErrorSimProblem, lin: Sequence[tuple[np.ndarray, np.ndarray]], theta: np.ndarray,
