@@ -99,3 +99,25 @@ def test_recompute_selection() -> None:
     opt = PipelineOptions(db=Path("db"), out=Path("out"), recompute=frozenset({"blend"}))
     assert opt.recompute_stage("blend") and not opt.recompute_stage("ingest")
     assert all(PipelineOptions(db=Path("d"), out=Path("o"), recompute=True).recompute_stage(s) for s in STAGES)
+
+
+def test_every_output_error_key_of_the_campaign_reaches_the_stage(tmp_path: Path) -> None:
+    """The [output_error] keys beyond the six CampaignSpec has fields for (the method, the
+    filter-error settings, estimated initial states and output biases, the start) are the stage's
+    options too: they were once validated and then dropped."""
+    text = GOOD.replace('estimate = ["Cn_beta"]', 'estimate = ["Cn_beta"]\nmethod = "filter-error"\n'
+                        'process_noise = ["v_g"]\nfilter_gain = "time-varying"\ninitial_states = ["beta", "r"]\n'
+                        'output_biases = ["ay"]\ntrim = "none"\ncontrols = "recorded"')
+    spec = CampaignSpec.from_toml(_write(tmp_path, text))
+    oe = spec.stage_options("fit-oe")
+    assert (oe.method, oe.process_noise, oe.filter_gain) == ("filter-error", ("v_g",), "time-varying")
+    assert (oe.initial_states, oe.output_biases, oe.trim, oe.controls) == (("beta", "r"), ("ay",), "none", "recorded")
+    kw = oe.estimator_options()
+    assert kw["method"] == "filter-error" and kw["initial_states"] == ("beta", "r") and kw["output_biases"] == ("ay",)
+    assert spec.settings()["oe_more"]["method"] == "filter-error"
+    with pytest.raises(SchemaError, match="initial_states: 'bta' is not a state.*beta"):
+        CampaignSpec.from_toml(_write(tmp_path, GOOD.replace('estimate = ["Cn_beta"]',
+                                                             'estimate = ["Cn_beta"]\ninitial_states = ["bta"]')))
+    with pytest.raises(SchemaError, match="trim must be one of"):
+        CampaignSpec.from_toml(_write(tmp_path, GOOD.replace('estimate = ["Cn_beta"]',
+                                                             'estimate = ["Cn_beta"]\ntrim = "level"')))

@@ -126,6 +126,9 @@ class EquationErrorStageOptions:
 
 #: Solvers of the output-error stage and of ``aerofit fit-oe --solver``.
 OE_SOLVERS: tuple[str, ...] = ("nl2sol", "gauss-newton", "trf", "lm")
+#: How the output-error stage starts each maneuver, and how it applies the recorded controls.
+OE_TRIMS: tuple[str, ...] = ("general", "longitudinal", "none")
+OE_CONTROLS: tuple[str, ...] = ("about_trim", "recorded")
 
 
 @dataclass(frozen=True)
@@ -154,6 +157,16 @@ class OutputErrorStageOptions:
     filter_gain : filter error: ``"steady"`` (one gain per maneuver, from the simulation
         linearized at its start) or ``"time-varying"`` (a gain per sample, the covariance
         propagated along the simulation linearized at every predicted state).
+    initial_states : states whose initial values are estimated per maneuver as offsets from the
+        stage's trim at the first sample (``V alpha beta theta phi p q r ...``: a record that
+        does not start in trim); default none.
+    output_biases : outputs with a bias estimated per maneuver; default none.
+    trim : how each maneuver starts: ``"general"`` (default: a six-degree-of-freedom trim at
+        its first sample), ``"longitudinal"`` (a longitudinal trim) or ``"none"`` (the first
+        recorded samples as they are, for a record that does not start in trim; with
+        ``initial_states`` to estimate their offsets).
+    controls : ``"about_trim"`` (default: the recorded control histories about their trimmed
+        values) or ``"recorded"`` (as recorded).
     """
 
     estimate: tuple[str, ...] = ("Cn_beta", "Cn_rs", "Cn_dr")
@@ -167,6 +180,10 @@ class OutputErrorStageOptions:
     gust_scale_length: float = 533.4
     gust_model: str = "dryden"
     filter_gain: str = "steady"
+    initial_states: tuple[str, ...] = ()
+    output_biases: tuple[str, ...] = ()
+    trim: str = "general"
+    controls: str = "about_trim"
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], origin: str = "options") -> OutputErrorStageOptions:
@@ -207,7 +224,20 @@ class OutputErrorStageOptions:
         gm = d.get("gust_model", default.gust_model)
         if gm not in ("dryden", "first-order"):
             raise SchemaError(f"{where} gust_model must be 'dryden' or 'first-order', got {gm!r}")
+        from ..estimate.output_error._sim import INITIAL_STATE_NAMES
         from ..estimate.output_error.estimator import FILTER_GAINS
+
+        x0s = _str_tuple(d.get("initial_states", []), "initial_states", where)
+        trim = d.get("trim", default.trim)
+        if trim not in OE_TRIMS:
+            raise SchemaError(f"{where} trim must be one of {list(OE_TRIMS)}, got {trim!r}")
+        controls = d.get("controls", default.controls)
+        if controls not in OE_CONTROLS:
+            raise SchemaError(f"{where} controls must be one of {list(OE_CONTROLS)}, got {controls!r}")
+        for name in x0s:
+            if name not in INITIAL_STATE_NAMES:
+                raise SchemaError(f"{where} initial_states: {name!r} is not a state{suggest(name, INITIAL_STATE_NAMES)}; "
+                                  f"choose from {list(INITIAL_STATE_NAMES)}")
 
         fg = d.get("filter_gain", default.filter_gain)
         if fg not in FILTER_GAINS:
@@ -218,19 +248,27 @@ class OutputErrorStageOptions:
                                              "maneuver_types", where),
                    uncertainty=_str_tuple(list(unc), "uncertainty", where), turbulence_draws=draws,
                    solver=solver, method=method, process_noise=pn, gust_scale_length=float(L),
-                   gust_model=gm, filter_gain=fg)
+                   gust_model=gm, filter_gain=fg,
+                   initial_states=x0s, output_biases=_str_tuple(d.get("output_biases", []), "output_biases", where),
+                   trim=trim, controls=controls)
 
     def to_dict(self) -> dict[str, Any]:
         return {"estimate": list(self.estimate), "outputs": list(self.outputs),
                 "maneuver_types": list(self.maneuver_types), "uncertainty": list(self.uncertainty),
                 "turbulence_draws": self.turbulence_draws, "solver": self.solver, "method": self.method,
                 "process_noise": list(self.process_noise), "gust_scale_length": self.gust_scale_length,
-                "gust_model": self.gust_model, "filter_gain": self.filter_gain}
+                "gust_model": self.gust_model, "filter_gain": self.filter_gain,
+                "initial_states": list(self.initial_states), "output_biases": list(self.output_biases),
+                "trim": self.trim, "controls": self.controls}
 
     def estimator_options(self) -> dict[str, Any]:
         """The keywords of :class:`~aerofit.estimate.output_error.estimator.OutputErrorEstimator`
         these options set besides the estimate and the outputs."""
         kw: dict[str, Any] = {"solver": self.solver}
+        if self.initial_states:
+            kw["initial_states"] = self.initial_states
+        if self.output_biases:
+            kw["output_biases"] = self.output_biases
         if self.method == "filter-error":
             kw.update(method=self.method, process_noise=self.process_noise or None,
                       gust_scale_length=self.gust_scale_length, gust_model=self.gust_model)

@@ -26,6 +26,9 @@ from .options import (
     stage_options,
 )
 
+# the [output_error] keys CampaignSpec keeps in fields of their own (oe_*); the others go to oe_more
+_OE_FIELDS = ("estimate", "outputs", "maneuver_types", "uncertainty", "turbulence_draws", "solver")
+
 
 @dataclass(frozen=True)
 class CampaignSpec:
@@ -90,6 +93,9 @@ class CampaignSpec:
     oe_turbulence_draws: int = 16
     # the output-error solver ("nl2sol", "gauss-newton"...); see OutputErrorStageOptions
     oe_solver: str = "nl2sol"
+    # the section's other keys (method and filter-error settings, initial_states, output_biases),
+    # as written; see OutputErrorStageOptions
+    oe_more: Mapping[str, Any] = field(default_factory=dict)
     # what the equation-error standard errors also carry (std_total): "calibration" (the sensor
     # calibration's covariance); see EquationErrorStageOptions
     ee_uncertainty: tuple[str, ...] = ()
@@ -160,6 +166,7 @@ class CampaignSpec:
             oe_uncertainty=oe.uncertainty,
             oe_turbulence_draws=oe.turbulence_draws,
             oe_solver=oe.solver,
+            oe_more={k: v for k, v in dict(doc.get("output_error", {})).items() if k not in _OE_FIELDS},
             ee_uncertainty=ee.uncertainty,
             ee_band_hz=ee.band_hz,
             blend_band=dict(bl.band),
@@ -188,7 +195,8 @@ class CampaignSpec:
                                **({"band_hz": self.ee_band_hz} if self.ee_band_hz is not None else {})},
             "fit-oe": lambda: {"estimate": list(self.oe_estimate), "outputs": list(self.oe_outputs),
                                "maneuver_types": list(self.oe_types), "uncertainty": list(self.oe_uncertainty),
-                               "turbulence_draws": self.oe_turbulence_draws, "solver": self.oe_solver},
+                               "turbulence_draws": self.oe_turbulence_draws, "solver": self.oe_solver,
+                               **dict(self.oe_more)},
             "blend": lambda: {"band": dict(self.blend_band)},
             "validate": lambda: {"holdout_types": list(hold), "thrust": self.thrust},
         }
@@ -202,6 +210,7 @@ class CampaignSpec:
                 "oe_estimate": list(self.oe_estimate), "oe_outputs": list(self.oe_outputs),
                 "oe_types": list(self.oe_types), "oe_uncertainty": list(self.oe_uncertainty),
                 "oe_turbulence_draws": self.oe_turbulence_draws, "oe_solver": self.oe_solver,
+                **({"oe_more": dict(self.oe_more)} if self.oe_more else {}),
                 "ee_uncertainty": list(self.ee_uncertainty),
                 "ee_band_hz": self.ee_band_hz,
                 "blend_band": dict(self.blend_band),

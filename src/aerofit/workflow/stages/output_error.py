@@ -84,6 +84,8 @@ def run(ws: Workspace, engine: Engine, options: OutputErrorStageOptions) -> Stag
     ids = [i for i in ws.ids_with(RECONSTRUCTED) if metas[i].get("maneuver_type") in options.maneuver_types]
     options, skipped = longitudinal_options(ws, ids, options)
     sim_options = dict(SIM_OPTIONS)
+    if options.trim != "general" or options.controls != "about_trim":  # (the stored runs of the default keep their key)
+        sim_options.update(trim=options.trim, controls=options.controls)
     unc = list(options.uncertainty)
     fp = fingerprint("output_error", ws.data_state(ids, RECONSTRUCTED), ws.model_hash(ee_name),
                      list(options.estimate), list(options.outputs), sim_options,
