@@ -116,8 +116,11 @@ def _fdm(prog: Programme):  # type: ignore[no-untyped-def]
 
 
 def fly(prog: Programme, heading: float, control: str, command: Callable[[float], float],
-        seed: int) -> dict[str, np.ndarray]:
-    """One record: trim, turbulence on, the input; every property at every JSBSim frame."""
+        seed: int, turbulence: bool = True, extra: dict[str, str] | None = None) -> dict[str, np.ndarray]:
+    """One record: trim, turbulence on, the input; every property at every JSBSim frame.
+
+    *turbulence* False: still air (``turb-type`` 0), for benchmarks; *extra*: more properties
+    to record (name → JSBSim property), for benchmarks (benchmarks/jsbsim_turbulence_bound.py)."""
     fdm = _fdm(prog)
     fdm["simulation/randomseed"] = seed
     fdm["ic/gamma-deg"] = 0.0
@@ -130,10 +133,13 @@ def fly(prog: Programme, heading: float, control: str, command: Callable[[float]
         fdm.run()
     fdm["simulation/do_simple_trim"] = 1
     base = fdm[f"fcs/{control}-cmd-norm"]
-    fdm["atmosphere/turb-type"] = 3  # MIL-F-8785C Dryden
-    fdm["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"] = 15 * KT / FT
-    fdm["atmosphere/turbulence/milspec/severity"] = prog.severity
-    props = PROPS | prog.controls | prog.thrust
+    if turbulence:
+        fdm["atmosphere/turb-type"] = 3  # MIL-F-8785C Dryden
+        fdm["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"] = 15 * KT / FT
+        fdm["atmosphere/turbulence/milspec/severity"] = prog.severity
+    else:
+        fdm["atmosphere/turb-type"] = 0  # none
+    props = PROPS | prog.controls | prog.thrust | (extra or {})
     rec: dict[str, list[float]] = {k: [] for k in props}
     t0 = fdm["simulation/sim-time-sec"]
     for _ in range(int(prog.duration_s * HZ_SIM) + 2):
@@ -160,12 +166,16 @@ def mass_properties(prog: Programme) -> dict[str, float]:
 
 
 def sensors(prog: Programme, raw: dict[str, np.ndarray], cg: np.ndarray,
-            rng: np.random.Generator) -> dict[str, np.ndarray]:
-    """The recorded channels at HZ_REC, in the provider's units, with its sensor errors."""
+            rng: np.random.Generator, gyros: tuple[str, str, str] = ("p", "q", "r")) -> dict[str, np.ndarray]:
+    """The recorded channels at HZ_REC, in the provider's units, with its sensor errors.
+
+    *gyros*: the *raw* entries the rate channels (P_DPS, Q_DPS, R_DPS) record, by default the
+    inertial rates; a benchmark's other choice (the air-relative rates) changes those channels only."""
     now = np.arange(0, raw["t"].size - 1, HZ_SIM // HZ_REC)
     later = now + 1  # accelerometer and rate samples that belong to a frame come one frame later
     fps_kt = FT / KT
     p, q, r = raw["p"][later], raw["q"][later], raw["r"][later]
+    pg, qg, rg = (raw[k][later] for k in gyros)
     u, v, w = raw["u"][now], raw["v"][now], raw["w"][now]
     x, y, z = (structural_to_body(*prog.boom_in) - cg) / FT
     ub, vb, wb = u + q * z - r * y, v + r * x - p * z, w + p * y - q * x
@@ -174,7 +184,7 @@ def sensors(prog: Programme, raw: dict[str, np.ndarray], cg: np.ndarray,
     true = {
         "TAS_KT": vv * fps_kt, "PALT_FT": raw["hp"][now],
         "ALPHA_DEG": np.degrees(np.arctan2(wb, ub)), "BETA_DEG": np.degrees(np.arcsin(vb / vv)),
-        "P_DPS": np.degrees(p), "Q_DPS": np.degrees(q), "R_DPS": np.degrees(r),
+        "P_DPS": np.degrees(pg), "Q_DPS": np.degrees(qg), "R_DPS": np.degrees(rg),
         "AX_G": raw["ax"][later] / g0, "AY_G": raw["ay"][later] / g0, "AZ_G": -raw["az"][later] / g0,
         "ROLL_DEG": np.degrees(raw["phi"][now]), "PITCH_DEG": np.degrees(raw["theta"][now]),
         "HDG_DEG": np.degrees(raw["psi"][now]) % 360.0,

@@ -1,0 +1,179 @@
+"""How much of a JSBSim example's misses is the turbulence, and how much its angular part?
+
+One example's programme (``examples/<name>/generate.py``) flown three ways, each identified by
+the example's own README walkthrough (``tests/examples/walkthrough.py``) and scored against
+JSBSim's truth (the example's ``truth()`` at the variant's flown α and Mach):
+
+* ``still``: the same sensor errors and noise (the same NumPy seed), turbulence off
+  (``atmosphere/turb-type`` 0);
+* ``shipped``: turbulence on, the example's own records (checked byte for byte);
+* ``oracle``: turbulence on, the rate channels (P_DPS, Q_DPS, R_DPS) recording JSBSim's
+  air-relative rates (``velocities/[pqr]-aero-rad_sec`` = p − ``atmosphere/p-turb-rad_sec`` ...),
+  the rates the aerodynamic damping terms use, with the same errors and noise; every other
+  channel as shipped (the boom's ω × r uses the inertial rates, as the vanes do).  These rates
+  are not the attitude's kinematic rates: the Euler angles are the inertial rates' integral, so
+  the calibration sees the integrated turbulence rates as a gyro inconsistency (printed).
+
+Per record it prints the RMS of the turbulence rates against the RMS of the inertial rates,
+and the largest |∫ turbulence rate dt| over the record.  Per variant: estimate ± σ, truth, error
+in % and in σ for every primary derivative, by equation error and output error, and the count
+within 3 σ and 5 %.
+
+    python benchmarks/jsbsim_turbulence_bound.py --example global5000 --out /tmp/bound
+    python benchmarks/jsbsim_turbulence_bound.py --example global5000 --out /tmp/bound --variants still
+
+Each variant's results are written to ``OUT/<variant>/scores.json``; the summary at the end reads
+every variant found in OUT, so the variants can be run one at a time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "examples"))
+sys.path.insert(0, str(ROOT / "tests" / "examples"))
+import jsbsim_flight_test as ft  # noqa: E402
+import walkthrough  # noqa: E402
+
+VARIANTS = {  # name → (turbulence, the raw entries the gyros record)
+    "still": (False, ("p", "q", "r")),
+    "shipped": (True, ("p", "q", "r")),
+    "oracle": (True, ("pa", "qa", "ra")),
+}
+EXTRA = {f"{a}a": f"velocities/{a}-aero-rad_sec" for a in "pqr"} | {f"{a}t": f"atmosphere/{a}-turb-rad_sec" for a in "pqr"}
+
+
+def deliver(gen, out: Path, turbulence: bool, gyros: tuple[str, str, str]) -> tuple[dict, list[dict]]:  # type: ignore[no-untyped-def]
+    """:func:`jsbsim_flight_test.deliver` with the variant's options; also the turbulence statistics."""
+    prog = gen.PROGRAMME
+    rng = np.random.default_rng(prog.seed)
+    mp = ft.mass_properties(prog)
+    cg = np.array([mp["x_cg"], mp["y_cg"], mp["z_cg"]])
+    alphas, machs, stats = [], [], []
+    digits = ft.DIGITS | {k: 1 for k in prog.thrust} | prog.digits
+    for i, (mid, mtype, heading, control, command) in enumerate(prog.maneuvers):
+        raw = ft.fly(prog, heading, control, command, seed=prog.seed + i, turbulence=turbulence, extra=EXTRA)
+        for a in "pqr":  # JSBSim: air-relative = inertial − turbulence, frame by frame
+            assert np.allclose(raw[f"{a}a"], raw[a] - raw[f"{a}t"], rtol=0, atol=1e-12), a
+        cols = ft.sensors(prog, raw, cg, rng, gyros=gyros)
+        if control == "elevator":
+            alphas.append(float(np.mean(raw["alpha"])))
+            machs.append(float(np.mean(raw["mach"])))
+        meta = {"test_point": f'"{mid}"', "maneuver_type": f'"{mtype}"', "heading_deg": f"{heading:g}",
+                "block": '"F1"'}
+        ft.write_csv(out / f"{mid}.csv", cols, meta, digits)
+        rms = {a: float(np.sqrt(np.mean(raw[a] ** 2))) for a in "pqr"}
+        rms_t = {a: float(np.sqrt(np.mean(raw[f"{a}t"] ** 2))) for a in "pqr"}
+        drift = {a: float(np.degrees(np.max(np.abs(np.cumsum(raw[f"{a}t"]) / ft.HZ_SIM)))) for a in "pqr"}
+        stats.append({"record": mid, "rms_inertial_dps": {a: np.degrees(v) for a, v in rms.items()},
+                      "rms_turb_dps": {a: np.degrees(v) for a, v in rms_t.items()},
+                      "max_int_turb_deg": drift})
+    alpha, mach = float(np.mean(alphas)), float(np.mean(machs))
+    return {"alpha_flown_rad": alpha, "mach_flown": mach, "derivatives": gen.truth(alpha, mach)}, stats
+
+
+def scores(results: dict, method: str, truth: dict[str, float]) -> tuple[dict, dict]:
+    """:func:`walkthrough.scores` without the convergence assertion: (scores, converged per fit)."""
+    key = "std" if method == "ee" else "std_colored"
+    est: dict[str, tuple[float, float]] = {}
+    conv = {}
+    for f in (f"{method}-lon", f"{method}-lat"):
+        if f not in results:
+            conv[f] = None
+            continue
+        conv[f] = results[f]["converged"]
+        est |= {k: (p["value"], p[key]) for r in results[f]["results"] for k, p in r["parameters"].items()
+                if not p["fixed"]}
+    return {k: (est[k][0], est[k][1], truth[k]) for k in walkthrough.PRIMARY if k in est}, conv
+
+
+def ok(value: float, std: float, truth: float) -> bool:
+    return abs(value - truth) <= 0.05 * abs(truth) and abs(value - truth) <= 3 * std
+
+
+def run_variant(gen, ex: Path, out: Path, name: str) -> dict:  # type: ignore[no-untyped-def]
+    turbulence, gyros = VARIANTS[name]
+    vdir = out / name
+    if vdir.exists():
+        shutil.rmtree(vdir)
+    vex = vdir / "examples" / ex.name
+    shutil.copytree(ex, vex, ignore=shutil.ignore_patterns("*.csv", "truth.json", "__pycache__"))
+    truth, stats = deliver(gen, vex, turbulence, gyros)
+    (vex / "truth.json").write_text(json.dumps(truth, indent=1) + "\n")
+    same = [p.name for p in sorted(ex.glob("*.csv")) if (vex / p.name).read_bytes() == p.read_bytes()]
+    print(f"[{name}] records written; identical to the shipped ones: {same or 'none'}", flush=True)
+    for s in stats:
+        print(f"[{name}] {s['record']:24s} " + "  ".join(
+            f"{a}: turb {s['rms_turb_dps'][a]:.3f} / inertial {s['rms_inertial_dps'][a]:.3f} dps "
+            f"(|int| {s['max_int_turb_deg'][a]:.2f} deg)" for a in "pqr"), flush=True)
+    (vdir / "run").mkdir()
+    walkthrough.ROOT = vdir  # the README's examples/<name>/... paths → this variant's copy
+    error = None
+    try:
+        results = walkthrough.run(vex, vdir / "run")
+    except AssertionError as e:  # a stage exited non-zero: score what was written
+        error = repr(e)
+        results = {p.stem: json.loads(p.read_text()) for p in (vdir / "run").glob("*.json")}
+    calib = {}
+    if "calibrate" in results:
+        for block in results["calibrate"]["blocks"]:
+            calib = {k: (v["value"], v["std"]) for k, v in block["parameters"].items()}
+    doc = {"variant": name, "truth": truth, "turbulence_stats": stats, "error": error, "calibration": calib,
+           "seconds": results.get("seconds", {})}
+    for method in ("ee", "oe"):
+        sc, conv = scores(results, method, truth["derivatives"])
+        doc[method] = {"scores": sc, "converged": conv}
+    (vdir / "scores.json").write_text(json.dumps(doc, indent=1) + "\n")
+    return doc
+
+
+def table(doc: dict) -> None:
+    print(f"\n=== {doc['variant']}" + (f"  (stage failed: {doc['error']})" if doc["error"] else ""))
+    cal = doc["calibration"]
+    if cal:
+        print("calibration: " + ", ".join(f"{k} {v:.4g}±{s:.2g}" for k, (v, s) in cal.items()))
+    for method in ("ee", "oe"):
+        sc, conv = doc[method]["scores"], doc[method]["converged"]
+        n = sum(ok(*v) for v in sc.values())
+        print(f"--- {method.upper()} (converged: {conv}): {n}/{len(walkthrough.PRIMARY)} within 3σ & 5 %")
+        print(f"{'':10s} {'estimate':>10s} {'σ':>9s} {'truth':>9s} {'err %':>8s} {'err/σ':>7s}")
+        for k in walkthrough.PRIMARY:
+            if k not in sc:
+                print(f"{k:10s} (not estimated)")
+                continue
+            v, s, t = sc[k]
+            print(f"{k:10s} {v:10.4f} {s:9.4f} {t:9.4f} {100 * (v - t) / abs(t):+8.1f} {(v - t) / s:+7.1f}"
+                  f" {'ok' if ok(v, s, t) else ''}")
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--example", choices=["global5000", "c172x", "737"], required=True)
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS))
+    args = ap.parse_args(argv)
+    ex = ROOT / "examples" / args.example
+    gen = walkthrough.generate_module(ex)
+    args.out.mkdir(parents=True, exist_ok=True)
+    for name in args.variants:
+        table(run_variant(gen, ex, args.out, name))
+    print(f"\n##### summary: every variant in {args.out}")
+    docs = [json.loads((args.out / v / "scores.json").read_text()) for v in VARIANTS
+            if (args.out / v / "scores.json").exists()]
+    for doc in docs:
+        table(doc)
+    print(f"\n{'variant':10s} {'EE':>6s} {'OE':>6s}")
+    for doc in docs:
+        n = [sum(ok(*v) for v in doc[m]["scores"].values()) for m in ("ee", "oe")]
+        print(f"{doc['variant']:10s} {n[0]:>3d}/10 {n[1]:>3d}/10")
+
+
+if __name__ == "__main__":
+    main()
