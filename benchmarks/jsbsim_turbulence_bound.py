@@ -7,6 +7,10 @@ JSBSim's truth (the example's ``truth()`` at the variant's flown α and Mach):
 * ``still``: the same sensor errors and noise (the same NumPy seed), turbulence off
   (``atmosphere/turb-type`` 0);
 * ``shipped``: turbulence on, the example's own records (checked byte for byte);
+* ``still-acc``, ``shipped-acc``, ``oracle-acc``: the same, the records also carrying JSBSim's
+  inertial angular accelerations (PDOT_RPS2 ..., mapped as ``pdot qdot rdot``), which
+  ``reconstruct`` then takes for the moment equations instead of the gyros' derivatives: in
+  ``oracle-acc`` only the rate regressors (and the kinematics) see the air-relative rates;
 * ``oracle``: turbulence on, the rate channels (P_DPS, Q_DPS, R_DPS) recording JSBSim's
   air-relative rates (``velocities/[pqr]-aero-rad_sec`` = p − ``atmosphere/p-turb-rad_sec`` ...),
   the rates the aerodynamic damping terms use, with the same errors and noise; every other
@@ -24,6 +28,15 @@ within 3 σ and 5 %.
 
 Each variant's results are written to ``OUT/<variant>/scores.json``; the summary at the end reads
 every variant found in OUT, so the variants can be run one at a time.
+
+``--hold-calibration SCORES`` (a ``scores.json`` of an earlier run, e.g. OUT/still/scores.json):
+every variant's ``calibrate`` holds the sensor parameters (``b_* k_*``) at that run's estimates
+and estimates only the steady wind ``w_n w_e`` (with the example's wind variation) and the
+initial states, so that the variants differ in the data the fits see and not in what the
+calibration makes of the turbulence.
+
+    python benchmarks/jsbsim_turbulence_bound.py --example global5000 --out /tmp/bound-held \
+        --hold-calibration /tmp/bound/still/scores.json
 """
 
 from __future__ import annotations
@@ -32,6 +45,7 @@ import argparse
 import json
 import shutil
 import sys
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -42,18 +56,30 @@ sys.path.insert(0, str(ROOT / "tests" / "examples"))
 import jsbsim_flight_test as ft  # noqa: E402
 import walkthrough  # noqa: E402
 
-VARIANTS = {  # name → (turbulence, the raw entries the gyros record)
-    "still": (False, ("p", "q", "r")),
-    "shipped": (True, ("p", "q", "r")),
-    "oracle": (True, ("pa", "qa", "ra")),
+VARIANTS = {  # name → (turbulence, the raw entries the gyros record, angular accelerations recorded)
+    "still": (False, ("p", "q", "r"), False),
+    "shipped": (True, ("p", "q", "r"), False),
+    "oracle": (True, ("pa", "qa", "ra"), False),
+    "still-acc": (False, ("p", "q", "r"), True),
+    "shipped-acc": (True, ("p", "q", "r"), True),
+    "oracle-acc": (True, ("pa", "qa", "ra"), True),
 }
-EXTRA = {f"{a}a": f"velocities/{a}-aero-rad_sec" for a in "pqr"} | {f"{a}t": f"atmosphere/{a}-turb-rad_sec" for a in "pqr"}
+EXTRA = ({f"{a}a": f"velocities/{a}-aero-rad_sec" for a in "pqr"} | {f"{a}t": f"atmosphere/{a}-turb-rad_sec" for a in "pqr"}
+         | {f"{a}d": f"accelerations/{a}dot-rad_sec2" for a in "pqr"})
+ACC_COLUMNS = {"PDOT_RPS2": "pd", "QDOT_RPS2": "qd", "RDOT_RPS2": "rd"}  # inertial angular accelerations
+ACC_NOISE = 0.002  # rad/s², 1 σ, from a NumPy generator of its own (the other channels' noise unchanged)
+ACC_MAPPING = "".join(f'{c[0].lower()}dot = {{ column = "{c}", unit = "rad/s**2" }}\n' for c in ACC_COLUMNS)
 
 
-def deliver(gen, out: Path, turbulence: bool, gyros: tuple[str, str, str]) -> tuple[dict, list[dict]]:  # type: ignore[no-untyped-def]
-    """:func:`jsbsim_flight_test.deliver` with the variant's options; also the turbulence statistics."""
+def deliver(gen, out: Path, turbulence: bool, gyros: tuple[str, str, str],  # type: ignore[no-untyped-def]
+            acc: bool = False) -> tuple[dict, list[dict]]:
+    """:func:`jsbsim_flight_test.deliver` with the variant's options; also the turbulence statistics.
+
+    *acc*: the records also carry JSBSim's inertial angular accelerations (``accelerations/[pqr]dot-rad_sec2``,
+    the frame of the gyro sample), which ``reconstruct`` then uses instead of differentiating the gyros."""
     prog = gen.PROGRAMME
     rng = np.random.default_rng(prog.seed)
+    rng_acc = np.random.default_rng(prog.seed + 1000)
     mp = ft.mass_properties(prog)
     cg = np.array([mp["x_cg"], mp["y_cg"], mp["z_cg"]])
     alphas, machs, stats = [], [], []
@@ -63,6 +89,11 @@ def deliver(gen, out: Path, turbulence: bool, gyros: tuple[str, str, str]) -> tu
         for a in "pqr":  # JSBSim: air-relative = inertial − turbulence, frame by frame
             assert np.allclose(raw[f"{a}a"], raw[a] - raw[f"{a}t"], rtol=0, atol=1e-12), a
         cols = ft.sensors(prog, raw, cg, rng, gyros=gyros)
+        if acc:
+            later = np.arange(0, raw["t"].size - 1, ft.HZ_SIM // ft.HZ_REC) + 1  # as the gyros (sensors())
+            for c, k in ACC_COLUMNS.items():
+                cols[c] = raw[k][later] + ACC_NOISE * rng_acc.standard_normal(later.size)
+            digits |= {c: 5 for c in ACC_COLUMNS}
         if control == "elevator":
             alphas.append(float(np.mean(raw["alpha"])))
             machs.append(float(np.mean(raw["mach"])))
@@ -98,14 +129,43 @@ def ok(value: float, std: float, truth: float) -> bool:
     return abs(value - truth) <= 0.05 * abs(truth) and abs(value - truth) <= 3 * std
 
 
-def run_variant(gen, ex: Path, out: Path, name: str) -> dict:  # type: ignore[no-untyped-def]
-    turbulence, gyros = VARIANTS[name]
+def _toml(value: object) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(float(value))
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{ " + ", ".join(f"{k} = {_toml(v)}" for k, v in value.items()) + " }"
+    raise TypeError(value)
+
+
+def hold_calibration(path: Path, held: dict[str, float]) -> None:
+    """The calibration options at *path* with the sensor parameters held at *held*."""
+    opts = tomllib.loads(path.read_text())
+    opts["estimate"] = ["w_n", "w_e"]
+    opts["fixed"] = opts.get("fixed", {}) | held
+    path.write_text("# benchmarks/jsbsim_turbulence_bound.py: sensor parameters held\n"
+                    + "".join(f"{k} = {_toml(v)}\n" for k, v in opts.items()))
+
+
+def run_variant(gen, ex: Path, out: Path, name: str, held: dict[str, float] | None = None) -> dict:  # type: ignore[no-untyped-def]
+    turbulence, gyros, acc = VARIANTS[name]
     vdir = out / name
     if vdir.exists():
         shutil.rmtree(vdir)
     vex = vdir / "examples" / ex.name
     shutil.copytree(ex, vex, ignore=shutil.ignore_patterns("*.csv", "truth.json", "__pycache__"))
-    truth, stats = deliver(gen, vex, turbulence, gyros)
+    if held is not None:
+        hold_calibration(vex / "calibration.toml", held)
+    if acc:
+        m = (vex / "mapping.toml").read_text()
+        assert m.count("[channels]\n") == 1
+        (vex / "mapping.toml").write_text(m.replace("[channels]\n", "[channels]\n" + ACC_MAPPING))
+    truth, stats = deliver(gen, vex, turbulence, gyros, acc)
     (vex / "truth.json").write_text(json.dumps(truth, indent=1) + "\n")
     same = [p.name for p in sorted(ex.glob("*.csv")) if (vex / p.name).read_bytes() == p.read_bytes()]
     print(f"[{name}] records written; identical to the shipped ones: {same or 'none'}", flush=True)
@@ -158,12 +218,19 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--example", choices=["global5000", "c172x", "737"], required=True)
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS))
+    ap.add_argument("--hold-calibration", type=Path, metavar="SCORES",
+                    help="hold the calibration's sensor parameters at this scores.json's estimates")
     args = ap.parse_args(argv)
     ex = ROOT / "examples" / args.example
     gen = walkthrough.generate_module(ex)
     args.out.mkdir(parents=True, exist_ok=True)
+    held = None
+    if args.hold_calibration is not None:
+        cal = json.loads(args.hold_calibration.read_text())["calibration"]
+        held = {k: v for k, (v, _) in cal.items() if k.startswith(("b_", "k_"))}
+        print("calibration held at: " + ", ".join(f"{k} {v:.4g}" for k, v in held.items()))
     for name in args.variants:
-        table(run_variant(gen, ex, args.out, name))
+        table(run_variant(gen, ex, args.out, name, held))
     print(f"\n##### summary: every variant in {args.out}")
     docs = [json.loads((args.out / v / "scores.json").read_text()) for v in VARIANTS
             if (args.out / v / "scores.json").exists()]
