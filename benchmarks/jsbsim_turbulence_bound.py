@@ -11,6 +11,10 @@ JSBSim's truth (the example's ``truth()`` at the variant's flown α and Mach):
   inertial angular accelerations (PDOT_RPS2 ..., mapped as ``pdot qdot rdot``), which
   ``reconstruct`` then takes for the moment equations instead of the gyros' derivatives: in
   ``oracle-acc`` only the rate regressors (and the kinematics) see the air-relative rates;
+* ``oracle-air``: as ``oracle-acc``, and the boom's vanes and pitot see the CG's air-relative
+  velocity plus ω_air × r (ω_air the air-relative rates): aerofit's transfer of the vanes to
+  the CG with the (air-relative) gyros then gives JSBSim's own ``aero/alpha-rad``, ``beta``; every
+  model variable the fits see is then the one JSBSim's aerodynamics used;
 * ``oracle``: turbulence on, the rate channels (P_DPS, Q_DPS, R_DPS) recording JSBSim's
   air-relative rates (``velocities/[pqr]-aero-rad_sec`` = p − ``atmosphere/p-turb-rad_sec`` ...),
   the rates the aerodynamic damping terms use, with the same errors and noise; every other
@@ -56,13 +60,16 @@ sys.path.insert(0, str(ROOT / "tests" / "examples"))
 import jsbsim_flight_test as ft  # noqa: E402
 import walkthrough  # noqa: E402
 
-VARIANTS = {  # name → (turbulence, the raw entries the gyros record, angular accelerations recorded)
-    "still": (False, ("p", "q", "r"), False),
-    "shipped": (True, ("p", "q", "r"), False),
-    "oracle": (True, ("pa", "qa", "ra"), False),
-    "still-acc": (False, ("p", "q", "r"), True),
-    "shipped-acc": (True, ("p", "q", "r"), True),
-    "oracle-acc": (True, ("pa", "qa", "ra"), True),
+INERTIAL, AIR = ("p", "q", "r"), ("pa", "qa", "ra")
+VARIANTS = {  # name → (turbulence, the raw rates the gyros record, those of the boom's ω × r,
+    #                    the inertial angular accelerations recorded)
+    "still": (False, INERTIAL, INERTIAL, False),
+    "shipped": (True, INERTIAL, INERTIAL, False),
+    "oracle": (True, AIR, INERTIAL, False),
+    "still-acc": (False, INERTIAL, INERTIAL, True),
+    "shipped-acc": (True, INERTIAL, INERTIAL, True),
+    "oracle-acc": (True, AIR, INERTIAL, True),
+    "oracle-air": (True, AIR, AIR, True),
 }
 EXTRA = ({f"{a}a": f"velocities/{a}-aero-rad_sec" for a in "pqr"} | {f"{a}t": f"atmosphere/{a}-turb-rad_sec" for a in "pqr"}
          | {f"{a}d": f"accelerations/{a}dot-rad_sec2" for a in "pqr"})
@@ -72,7 +79,7 @@ ACC_MAPPING = "".join(f'{c[0].lower()}dot = {{ column = "{c}", unit = "rad/s**2"
 
 
 def deliver(gen, out: Path, turbulence: bool, gyros: tuple[str, str, str],  # type: ignore[no-untyped-def]
-            acc: bool = False) -> tuple[dict, list[dict]]:
+            boom: tuple[str, str, str] = INERTIAL, acc: bool = False) -> tuple[dict, list[dict]]:
     """:func:`jsbsim_flight_test.deliver` with the variant's options; also the turbulence statistics.
 
     *acc*: the records also carry JSBSim's inertial angular accelerations (``accelerations/[pqr]dot-rad_sec2``,
@@ -88,7 +95,7 @@ def deliver(gen, out: Path, turbulence: bool, gyros: tuple[str, str, str],  # ty
         raw = ft.fly(prog, heading, control, command, seed=prog.seed + i, turbulence=turbulence, extra=EXTRA)
         for a in "pqr":  # JSBSim: air-relative = inertial − turbulence, frame by frame
             assert np.allclose(raw[f"{a}a"], raw[a] - raw[f"{a}t"], rtol=0, atol=1e-12), a
-        cols = ft.sensors(prog, raw, cg, rng, gyros=gyros)
+        cols = ft.sensors(prog, raw, cg, rng, gyros=gyros, boom=boom)
         if acc:
             later = np.arange(0, raw["t"].size - 1, ft.HZ_SIM // ft.HZ_REC) + 1  # as the gyros (sensors())
             for c, k in ACC_COLUMNS.items():
@@ -153,7 +160,7 @@ def hold_calibration(path: Path, held: dict[str, float]) -> None:
 
 
 def run_variant(gen, ex: Path, out: Path, name: str, held: dict[str, float] | None = None) -> dict:  # type: ignore[no-untyped-def]
-    turbulence, gyros, acc = VARIANTS[name]
+    turbulence, gyros, boom, acc = VARIANTS[name]
     vdir = out / name
     if vdir.exists():
         shutil.rmtree(vdir)
@@ -165,7 +172,7 @@ def run_variant(gen, ex: Path, out: Path, name: str, held: dict[str, float] | No
         m = (vex / "mapping.toml").read_text()
         assert m.count("[channels]\n") == 1
         (vex / "mapping.toml").write_text(m.replace("[channels]\n", "[channels]\n" + ACC_MAPPING))
-    truth, stats = deliver(gen, vex, turbulence, gyros, acc)
+    truth, stats = deliver(gen, vex, turbulence, gyros, boom, acc)
     (vex / "truth.json").write_text(json.dumps(truth, indent=1) + "\n")
     same = [p.name for p in sorted(ex.glob("*.csv")) if (vex / p.name).read_bytes() == p.read_bytes()]
     print(f"[{name}] records written; identical to the shipped ones: {same or 'none'}", flush=True)
