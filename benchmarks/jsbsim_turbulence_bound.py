@@ -15,6 +15,8 @@ JSBSim's truth (the example's ``truth()`` at the variant's flown α and Mach):
   velocity plus ω_air × r (ω_air the air-relative rates): aerofit's transfer of the vanes to
   the CG with the (air-relative) gyros then gives JSBSim's own ``aero/alpha-rad``, ``beta``; every
   model variable the fits see is then the one JSBSim's aerodynamics used;
+* ``clean``: still air, no sensor errors and a hundredth of the example's noise: what the
+  example's model structure and the identification make of near-perfect data;
 * ``oracle``: turbulence on, the rate channels (P_DPS, Q_DPS, R_DPS) recording JSBSim's
   air-relative rates (``velocities/[pqr]-aero-rad_sec`` = p − ``atmosphere/p-turb-rad_sec`` ...),
   the rates the aerodynamic damping terms use, with the same errors and noise; every other
@@ -70,7 +72,9 @@ VARIANTS = {  # name → (turbulence, the raw rates the gyros record, those of t
     "shipped-acc": (True, INERTIAL, INERTIAL, True),
     "oracle-acc": (True, AIR, INERTIAL, True),
     "oracle-air": (True, AIR, AIR, True),
+    "clean": (False, INERTIAL, INERTIAL, False),  # still air, no sensor errors, 1 % of the noise (CLEAN)
 }
+CLEAN = ("clean",)  # variants whose sensors have no errors and a hundredth of the example's noise
 EXTRA = ({f"{a}a": f"velocities/{a}-aero-rad_sec" for a in "pqr"} | {f"{a}t": f"atmosphere/{a}-turb-rad_sec" for a in "pqr"}
          | {f"{a}d": f"accelerations/{a}dot-rad_sec2" for a in "pqr"})
 ACC_COLUMNS = {"PDOT_RPS2": "pd", "QDOT_RPS2": "qd", "RDOT_RPS2": "rd"}  # inertial angular accelerations
@@ -79,12 +83,18 @@ ACC_MAPPING = "".join(f'{c[0].lower()}dot = {{ column = "{c}", unit = "rad/s**2"
 
 
 def deliver(gen, out: Path, turbulence: bool, gyros: tuple[str, str, str],  # type: ignore[no-untyped-def]
-            boom: tuple[str, str, str] = INERTIAL, acc: bool = False) -> tuple[dict, list[dict]]:
+            boom: tuple[str, str, str] = INERTIAL, acc: bool = False, clean: bool = False) -> tuple[dict, list[dict]]:
     """:func:`jsbsim_flight_test.deliver` with the variant's options; also the turbulence statistics.
 
     *acc*: the records also carry JSBSim's inertial angular accelerations (``accelerations/[pqr]dot-rad_sec2``,
-    the frame of the gyro sample), which ``reconstruct`` then uses instead of differentiating the gyros."""
+    the frame of the gyro sample), which ``reconstruct`` then uses instead of differentiating the gyros.
+    *clean*: no sensor errors and a hundredth of the noise (what the model structure and the
+    identification make of near-perfect still-air data)."""
     prog = gen.PROGRAMME
+    if clean:
+        import dataclasses
+
+        prog = dataclasses.replace(prog, errors={}, noise={k: 0.01 * v for k, v in prog.noise.items()})
     rng = np.random.default_rng(prog.seed)
     rng_acc = np.random.default_rng(prog.seed + 1000)
     mp = ft.mass_properties(prog)
@@ -172,7 +182,7 @@ def run_variant(gen, ex: Path, out: Path, name: str, held: dict[str, float] | No
         m = (vex / "mapping.toml").read_text()
         assert m.count("[channels]\n") == 1
         (vex / "mapping.toml").write_text(m.replace("[channels]\n", "[channels]\n" + ACC_MAPPING))
-    truth, stats = deliver(gen, vex, turbulence, gyros, boom, acc)
+    truth, stats = deliver(gen, vex, turbulence, gyros, boom, acc, clean=name in CLEAN)
     (vex / "truth.json").write_text(json.dumps(truth, indent=1) + "\n")
     same = [p.name for p in sorted(ex.glob("*.csv")) if (vex / p.name).read_bytes() == p.read_bytes()]
     print(f"[{name}] records written; identical to the shipped ones: {same or 'none'}", flush=True)
