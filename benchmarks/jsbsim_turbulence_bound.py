@@ -73,8 +73,14 @@ VARIANTS = {  # name → (turbulence, the raw rates the gyros record, those of t
     "oracle-acc": (True, AIR, INERTIAL, True),
     "oracle-air": (True, AIR, AIR, True),
     "clean": (False, INERTIAL, INERTIAL, False),  # still air, no sensor errors, 1 % of the noise (CLEAN)
+    "clean-now": (False, INERTIAL, INERTIAL, False),  # as clean, the gyros of the aerodynamics' frame (RATES_NOW)
+    "still-now": (False, INERTIAL, INERTIAL, False),  # as still, the gyros of the aerodynamics' frame
+    "shipped-now": (True, INERTIAL, INERTIAL, False),  # as shipped, the gyros of the aerodynamics' frame
 }
-CLEAN = ("clean",)  # variants whose sensors have no errors and a hundredth of the example's noise
+CLEAN = ("clean", "clean-now")  # variants whose sensors have no errors and a hundredth of the example's noise
+# variants whose gyros record the rates of the frame whose aerodynamics the sample's air data and
+# forces belong to (JSBSim's aero uses the frame's own rates; the examples read them a frame later)
+RATES_NOW = ("clean-now", "still-now", "shipped-now")
 EXTRA = ({f"{a}a": f"velocities/{a}-aero-rad_sec" for a in "pqr"} | {f"{a}t": f"atmosphere/{a}-turb-rad_sec" for a in "pqr"}
          | {f"{a}d": f"accelerations/{a}dot-rad_sec2" for a in "pqr"})
 ACC_COLUMNS = {"PDOT_RPS2": "pd", "QDOT_RPS2": "qd", "RDOT_RPS2": "rd"}  # inertial angular accelerations
@@ -83,7 +89,8 @@ ACC_MAPPING = "".join(f'{c[0].lower()}dot = {{ column = "{c}", unit = "rad/s**2"
 
 
 def deliver(gen, out: Path, turbulence: bool, gyros: tuple[str, str, str],  # type: ignore[no-untyped-def]
-            boom: tuple[str, str, str] = INERTIAL, acc: bool = False, clean: bool = False) -> tuple[dict, list[dict]]:
+            boom: tuple[str, str, str] = INERTIAL, acc: bool = False, clean: bool = False,
+            rates_at: str = "later") -> tuple[dict, list[dict]]:
     """:func:`jsbsim_flight_test.deliver` with the variant's options; also the turbulence statistics.
 
     *acc*: the records also carry JSBSim's inertial angular accelerations (``accelerations/[pqr]dot-rad_sec2``,
@@ -105,7 +112,7 @@ def deliver(gen, out: Path, turbulence: bool, gyros: tuple[str, str, str],  # ty
         raw = ft.fly(prog, heading, control, command, seed=prog.seed + i, turbulence=turbulence, extra=EXTRA)
         for a in "pqr":  # JSBSim: air-relative = inertial − turbulence, frame by frame
             assert np.allclose(raw[f"{a}a"], raw[a] - raw[f"{a}t"], rtol=0, atol=1e-12), a
-        cols = ft.sensors(prog, raw, cg, rng, gyros=gyros, boom=boom)
+        cols = ft.sensors(prog, raw, cg, rng, gyros=gyros, boom=boom, rates_at=rates_at)
         if acc:
             later = np.arange(0, raw["t"].size - 1, ft.HZ_SIM // ft.HZ_REC) + 1  # as the gyros (sensors())
             for c, k in ACC_COLUMNS.items():
@@ -182,7 +189,8 @@ def run_variant(gen, ex: Path, out: Path, name: str, held: dict[str, float] | No
         m = (vex / "mapping.toml").read_text()
         assert m.count("[channels]\n") == 1
         (vex / "mapping.toml").write_text(m.replace("[channels]\n", "[channels]\n" + ACC_MAPPING))
-    truth, stats = deliver(gen, vex, turbulence, gyros, boom, acc, clean=name in CLEAN)
+    truth, stats = deliver(gen, vex, turbulence, gyros, boom, acc, clean=name in CLEAN,
+                           rates_at="now" if name in RATES_NOW else "later")
     (vex / "truth.json").write_text(json.dumps(truth, indent=1) + "\n")
     same = [p.name for p in sorted(ex.glob("*.csv")) if (vex / p.name).read_bytes() == p.read_bytes()]
     print(f"[{name}] records written; identical to the shipped ones: {same or 'none'}", flush=True)

@@ -167,17 +167,19 @@ def mass_properties(prog: Programme) -> dict[str, float]:
 
 def sensors(prog: Programme, raw: dict[str, np.ndarray], cg: np.ndarray,
             rng: np.random.Generator, gyros: tuple[str, str, str] = ("p", "q", "r"),
-            boom: tuple[str, str, str] = ("p", "q", "r")) -> dict[str, np.ndarray]:
+            boom: tuple[str, str, str] = ("p", "q", "r"), rates_at: str = "later") -> dict[str, np.ndarray]:
     """The recorded channels at HZ_REC, in the provider's units, with its sensor errors.
 
     *gyros*: the *raw* entries the rate channels (P_DPS, Q_DPS, R_DPS) record; *boom*: those of the
     ω in the boom's ω × r; both by default the inertial rates (a benchmark's other choice, the
-    air-relative rates, changes those channels only)."""
+    air-relative rates, changes those channels only); *rates_at* ``"now"``: the rates of the frame
+    whose aerodynamics the sample's air data and forces belong to (a benchmark's choice)."""
     now = np.arange(0, raw["t"].size - 1, HZ_SIM // HZ_REC)
     later = now + 1  # accelerometer and rate samples that belong to a frame come one frame later
     fps_kt = FT / KT
-    p, q, r = (raw[k][later] for k in boom)
-    pg, qg, rg = (raw[k][later] for k in gyros)
+    at = later if rates_at == "later" else now
+    p, q, r = (raw[k][at] for k in boom)
+    pg, qg, rg = (raw[k][at] for k in gyros)
     u, v, w = raw["u"][now], raw["v"][now], raw["w"][now]
     x, y, z = (structural_to_body(*prog.boom_in) - cg) / FT
     ub, vb, wb = u + q * z - r * y, v + r * x - p * z, w + p * y - q * x
