@@ -111,24 +111,17 @@ def print_summary(result: Any) -> None:
         console.print(t)
     except KeyError:
         pass
-    skipped = result.skipped()
-    if skipped:
-        t = Table(title="not run: no data for them")
-        for c in ("stage", "what", "why"):
-            t.add_column(c)
-        for stage, per in skipped.items():
-            for what, why in per.items():
-                t.add_row(stage, what, why)
-        console.print(t)
-    failures = result.failures()
-    if failures:
-        t = Table(title="left out or failed, per item (the run went on with the rest)")
-        for c in ("stage", "item", "why"):
-            t.add_column(c)
-        for stage, per in failures.items():
-            for item, why in per.items():
-                t.add_row(stage, item, why)
-        console.print(t)
+    for title, what, per_stage in (("not run: no data for them", "what", result.skipped()),
+                                   ("left out or failed, per item (the run went on with the rest)", "item",
+                                    result.failures())):
+        if per_stage:
+            t = Table(title=title)
+            for c in ("stage", what, "why"):
+                t.add_column(c)
+            for stage, per in per_stage.items():
+                for key, why in per.items():
+                    t.add_row(stage, key, why)
+            console.print(t)
     if result.report:
         console.print(f"report: [bold]{result.report}[/bold]")
     console.print(f"total {result.seconds:.1f} s")
