@@ -35,7 +35,14 @@ The gain
     directly, so ``diag(K C) ≤ 1`` holds by construction (R_m > 0), and the innovation
     covariance is ``R = C P Cᵀ + R_m``.  The gain is computed again at every pass from the
     current parameters; inside one pass it is held (its sensitivity to the aerodynamic
-    parameters is left out of theirs, the book's simplification).
+    parameters is left out of theirs, the book's simplification).  With ``filter_gain =
+    "time-varying"`` the gain follows the simulation instead: linearized at every predicted
+    state of the pass's steady filter (:meth:`FilterErrorSimProblem.linearize_along`), the
+    covariance propagated along it from the steady one (:mod:`._gain_sequence`), the noise
+    step's likelihood then with every sample's innovation covariance.
+
+The filter's sample loop is compiled (:func:`aerofit.sim._filter.filter_batch`); gains may be
+one per maneuver or one per sample.
 
 The estimation, by passes (the book's two-step relaxation, with the measurement noise direct)
     0. output error (zero gain) from the given values, the book's start;
