@@ -155,3 +155,20 @@ def test_lateral_terms_of_the_model_structure_are_not_kept(spec: CampaignSpec, t
     with Database.open(tmp_path / "db") as db:
         ee = load_model_record(db, f"{spec.name}-ee")
     assert {t.coefficient for t in ee.terms} == {"CL", "CD", "Cm"}
+
+
+def test_changed_initial_states_are_not_answered_by_the_stored_run(run: tuple[PipelineResult, Path],
+                                                                   spec: CampaignSpec, tmp_path: Path) -> None:
+    """The output-error stage's stored run is reused only for the same settings: without the
+    campaign's ``initial_states`` the stage fits again (and stores no x0 nuisance parameters)."""
+    import shutil
+
+    _, db_path = run
+    shutil.copytree(db_path, tmp_path / "db")
+    more = {k: v for k, v in spec.oe_more.items() if k != "initial_states"}
+    res = run_pipeline(dataclasses.replace(spec, oe_more=more),
+                       PipelineOptions(db=tmp_path / "db", out=tmp_path / "out", quiet=True,
+                                       stop_after="output_error"))
+    assert [s.reused for s in res.stages] == [True] * (len(res.stages) - 1) + [False]
+    fit = res.stage("output_error").summary["maneuvers"]["sp_elevator_3211"]
+    assert fit["settings"]["initial_states"] == [] and not any(n.startswith("x0.") for n in fit["nuisance"])

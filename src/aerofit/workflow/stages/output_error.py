@@ -91,7 +91,11 @@ def run(ws: Workspace, engine: Engine, options: OutputErrorStageOptions) -> Stag
                      list(options.estimate), list(options.outputs), sim_options,
                      *([unc, options.turbulence_draws] if unc else []),
                      *([options.solver] if options.solver != "nl2sol" else []),
-                     *([options.estimator_options()] if options.method != "output-error" else []))
+                     # (the estimator's further settings only where set: the stored runs of the
+                     # default keep their key)
+                     *([options.estimator_options()]
+                       if options.method != "output-error" or options.initial_states or options.output_biases
+                       else []))
 
     def body(run_id: str) -> dict[str, Any]:
         ee = ws.stored_model(ee_name)
