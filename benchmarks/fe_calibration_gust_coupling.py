@@ -1,0 +1,179 @@
+"""Why the filter-error calibration's vane lags come out long in turbulence: the gust's coupling.
+
+The filter-error data compatibility (:mod:`aerofit.preprocess.compatibility_filter`) models the
+gust as a wind state the vanes and the pitot see, and the kinematics as driven by the measured
+accelerations, taken as exact inputs independent of the gust.  In flight the gust also drives
+the aircraft: it changes the lift, the accelerometers read that, and the integrated (inertial)
+angle of attack follows the gust a fraction of a second later.  A gust the model takes as
+independent of the kinematics is then partly explained by a longer vane lag.  This benchmark
+isolates that coupling on the reference campaign.  One block is generated three ways, with the
+same sensor errors, noise and dropouts, the same seeds and the same gust series: the campaign's
+Dryden vertical component (its intensity and seed per maneuver) as a vertical (NED) wind gust,
+one of the calibration's own gust states (the campaign's body-axis u and v gusts are left out):
+
+* ``coupled``: the gust is the air mass's: it drives the aircraft (its aerodynamics, and so
+  the accelerometers) and the air data, as in flight;
+* ``decoupled``: the aircraft flies in still air, and the air data alone see the gust (the
+  vanes' angles and the pitot's Mach number from the air velocity less the gust rotated to body
+  axes): exactly the calibration's model, in which the gust is independent of the
+  accelerations the kinematics integrate;
+* ``still``: no gust anywhere.
+
+Each block is calibrated by filter error with the campaign's settings (``score_campaign.py
+--method filter-error``: the pipeline's options less the wind splines and the instrumented
+vanes) and its sensor parameters scored against the injected values.  Printed per variant: the
+α vane's lag, scale factor and bias, estimate ± σ, injected, z.
+
+    python benchmarks/fe_calibration_gust_coupling.py --out /tmp/coupling [--blocks B1 B2] [--seed 0]
+
+Each variant's campaign goes to ``OUT/<variant>/`` (generated again when it was made with
+other settings), its scores to ``OUT/<variant>/scores.json``.  ``--gust-shape markov`` replaces
+the Dryden series by a first-order Gauss–Markov one of the same intensity and seed with the
+calibration's correlation time: the ``decoupled`` variant is then the filter's model exactly,
+spectrum included.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests" / "preprocess"))
+import score_campaign  # noqa: E402
+
+VARIANTS = ("coupled", "decoupled", "still")
+SHOWN = ("tau_alpha_vane", "k_alpha", "b_alpha", "tau_beta_vane", "k_beta")
+
+
+def _vertical_gust(ins: Any, env: Any, shape: str) -> np.ndarray:
+    """The vertical gust series for *env* on the inputs' grid: the campaign's Dryden series (its
+    w component), or a first-order Gauss–Markov one of the same intensity and seed with the
+    calibration's correlation time (``gust_time_constant``, 5 s): the filter's own gust model."""
+    t = np.asarray(ins.t, float)
+    if shape == "dryden":
+        from aerofit.sim.turbulence import Dryden, dryden_gusts
+
+        turb = Dryden(intensity=env.turbulence_sigma, seed=env.turbulence_seed)
+        return dryden_gusts(t, ins.initial.V, ins.initial.h, turb)[:, 2]
+    from aerofit.preprocess import CompatibilityOptions
+
+    phi = np.exp(-(t[1] - t[0]) / CompatibilityOptions().gust_time_constant)
+    w = np.random.default_rng(env.turbulence_seed).standard_normal(t.size)
+    g = np.empty(t.size)
+    g[0] = env.turbulence_sigma * w[0]
+    for k in range(1, t.size):
+        g[k] = phi * g[k - 1] + env.turbulence_sigma * np.sqrt(1.0 - phi * phi) * w[k]
+    return g
+
+
+def gusty_air_data(outputs: np.ndarray, g_down: np.ndarray) -> np.ndarray:
+    """The simulator's outputs with the air data (vanes, pitot, total temperature) seeing a
+    vertical wind gust *g_down* (NED, positive down) the aircraft does not: the gust, rotated to
+    body axes, is taken off the air velocity at the sensors (each vane's own angle at the CG's
+    airspeed), the pitot's Mach number scaled by the speed ratio."""
+    from aerofit.frames import euler_to_dcm
+    from aerofit.sim._layout import O
+
+    out = np.array(outputs)
+    gb = euler_to_dcm(out[:, O["phi"]], out[:, O["theta"]], out[:, O["psi"]])[:, :, 2] * g_down[:, None]
+    V, av, bv = out[:, O["V"]], out[:, O["alpha_vane"]], out[:, O["beta_vane"]]
+    u, v, w = V * np.cos(bv) * np.cos(av) - gb[:, 0], V * np.sin(bv) - gb[:, 1], V * np.cos(bv) * np.sin(av) - gb[:, 2]
+    speed = np.sqrt(u * u + v * v + w * w)
+    out[:, O["alpha_vane"]] = np.arctan2(w, u)
+    out[:, O["beta_vane"]] = np.arcsin(v / speed)
+    ps, pt, tt = out[:, O["p_static"]], out[:, O["p_total"]], out[:, O["T_total"]]
+    m2 = 5.0 * ((pt / ps) ** (2.0 / 7.0) - 1.0)  # the pitot's Mach number (subsonic, γ = 1.4)
+    m2g = m2 * (speed / V) ** 2
+    out[:, O["p_total"]] = ps * (1.0 + 0.2 * m2g) ** 3.5
+    out[:, O["T_total"]] = tt / (1.0 + 0.2 * m2) * (1.0 + 0.2 * m2g)
+    return out
+
+
+def generate(out: Path, variant: str, seed: int, blocks: list[str], shape: str) -> None:
+    """Generate the campaign's *blocks* into *out* with the gust of *variant*."""
+    import aerofit.campaign.fly as fly
+    import aerofit.campaign.generate as gen
+    from aerofit.campaign.generate import generate_campaign
+    from aerofit.sim._layout import I_WIND
+
+    gusts: dict[str, np.ndarray] = {}
+    real_inputs, real_record = fly._inputs, gen.record
+
+    def inputs(aircraft, mp, env, *a, **kw):  # type: ignore[no-untyped-def]
+        ins = real_inputs(aircraft, mp, dataclasses.replace(env, turbulence_sigma=0.0), *a, **kw)
+        if variant == "still" or env.turbulence_sigma <= 0:
+            return ins
+        g = _vertical_gust(ins, env, shape)
+        if variant == "coupled":  # the gust is the air mass's: it drives the aircraft and the sensors
+            U = np.array(ins.U)
+            U[:, I_WIND + 2] += g
+            return dataclasses.replace(ins, U=U)
+        gusts[mp.maneuver_id] = g
+        return ins
+
+    def record(fm, *a, **kw):  # type: ignore[no-untyped-def]
+        g = gusts.get(fm.plan.maneuver_id)
+        if g is not None:
+            fm = dataclasses.replace(fm, outputs=gusty_air_data(fm.outputs, g))
+        return real_record(fm, *a, **kw)
+
+    fly._inputs, gen.record = inputs, record
+    try:
+        generate_campaign(out, seed=seed, blocks=blocks)
+    finally:
+        fly._inputs, gen.record = real_inputs, real_record
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--out", required=True, type=Path)
+    ap.add_argument("--blocks", nargs="+", default=["B1"])
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--variants", nargs="+", choices=VARIANTS, default=list(VARIANTS))
+    ap.add_argument("--gust-shape", choices=("dryden", "markov"), default="dryden",
+                    help="the gust series: the campaign's Dryden vertical component (default), or a "
+                         "first-order Gauss-Markov series with the calibration's correlation time")
+    ap.add_argument("--gust-components", nargs="+", choices=("w_n", "w_e", "w_d"),
+                    help="the calibration's gust states (default: its own, w_n w_e w_d)")
+    args = ap.parse_args(argv)
+    if args.gust_components:
+        base = score_campaign.options_for
+        score_campaign.options_for = lambda method: {**base(method), "gust_components": list(args.gust_components)}
+    for v in args.variants:
+        root = args.out / v
+        t0 = time.perf_counter()
+        stamp = {"gust_shape": args.gust_shape, "seed": args.seed, "blocks": args.blocks}
+        if not (root / "stamp.json").exists() or json.loads((root / "stamp.json").read_text()) != stamp:
+            shutil.rmtree(root, ignore_errors=True)  # generated for other settings (or not at all)
+            generate(root, v, args.seed, args.blocks, args.gust_shape)
+            (root / "stamp.json").write_text(json.dumps(stamp))
+        res = score_campaign.score(root, args.blocks, "filter-error")
+        res["gust_components"] = args.gust_components
+        (root / "scores.json").write_text(json.dumps(res, indent=1, default=float))
+        print(f"{v} ({time.perf_counter() - t0:.0f} s)")
+    print(f"\n{'block':<6}{'parameter':<16}" + "".join(f"{v:>34}" for v in VARIANTS if (args.out / v / "scores.json").exists()))
+    found = {v: json.loads((args.out / v / "scores.json").read_text()) for v in VARIANTS
+             if (args.out / v / "scores.json").exists()}
+    blocks = sorted({b for r in found.values() for b in r["blocks"]})
+    for b in blocks:
+        for k in SHOWN:
+            cells = []
+            for r in found.values():
+                p = r["blocks"].get(b, {}).get("parameters", {}).get(k)
+                cells.append(f"{p['estimate']:+.4f} ± {p['std']:.4f} z {p['z']:+6.1f}" if p else "")
+            true = next((r["blocks"][b]["parameters"][k]["true"] for r in found.values() if b in r["blocks"]), float("nan"))
+            print(f"{b:<6}{k:<16}" + "".join(f"{c:>34}" for c in cells) + f"   injected {true:+.4f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
