@@ -26,6 +26,10 @@ vanes) and its sensor parameters scored against the injected values.  Printed pe
 
     python benchmarks/fe_calibration_gust_coupling.py --out /tmp/coupling [--blocks B1 B2] [--seed 0]
 
+``--profile TAU ...`` holds the α-vane skew at each value on the first block and prints the
+filter's negative log-likelihood (everything else estimated again): whether the free fit's
+skew is the likelihood's minimum or a local one.
+
 Each variant's campaign goes to ``OUT/<variant>/`` (generated again when it was made with
 other settings), its scores to ``OUT/<variant>/scores.json``.  ``--gust-shape markov`` replaces
 the Dryden series by a first-order Gauss–Markov one of the same intensity and seed with the
@@ -133,6 +137,33 @@ def generate(out: Path, variant: str, seed: int, blocks: list[str], shape: str) 
         fly._inputs, gen.record = real_inputs, real_record
 
 
+def profile(root: Path, block: str, taus: list[float]) -> list[tuple[float, float, bool]]:
+    """The block's negative log-likelihood with the α-vane skew held at each of *taus* (every
+    other parameter, the gust intensities and the noise estimated again): ``(τ, cost, converged)``."""
+    import warnings
+
+    from aerofit.preprocess import CompatibilityOptions, calibrate, preprocess
+    from aerofit.store.database import Database
+    from aerofit.workflow.stages.calibrate import inertial_gaps
+
+    base = score_campaign.options_for("filter-error")
+    base["time_skew"] = [c for c in base["time_skew"] if c != "alpha_vane"]
+    with Database.open(root / "db") as db:
+        ac = db.aircraft()
+        ids = [m for m in db.ids() if db.maneuver(m, "raw").meta.block == block]
+        pre = [p for p in (preprocess(db.maneuver(i, "raw"), ac).data for i in ids) if not inertial_gaps(p)]
+    out = []
+    for tau in taus:
+        opts = CompatibilityOptions.from_dict({**base, "fixed": {"tau_alpha_vane": tau}})
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            cal = calibrate(pre, ac, opts, block=block)
+        out.append((tau, float(cal.cost), bool(cal.success)))
+        print(f"  {block} τ_α held at {tau:.3f} s: cost {cal.cost:.1f}{'' if cal.success else ' (not converged)'}",
+              flush=True)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", required=True, type=Path)
@@ -144,10 +175,20 @@ def main(argv: list[str] | None = None) -> int:
                          "first-order Gauss-Markov series with the calibration's correlation time")
     ap.add_argument("--gust-components", nargs="+", choices=("w_n", "w_e", "w_d"),
                     help="the calibration's gust states (default: its own, w_n w_e w_d)")
+    ap.add_argument("--profile", nargs="+", type=float, metavar="TAU",
+                    help="instead of scoring: the first block's cost with τ_α held at each TAU [s], per variant "
+                         "(after the variants' campaigns exist)")
     args = ap.parse_args(argv)
     if args.gust_components:
         base = score_campaign.options_for
         score_campaign.options_for = lambda method: {**base(method), "gust_components": list(args.gust_components)}
+    if args.profile:
+        for v in args.variants:
+            print(v)
+            prof = profile(args.out / v, args.blocks[0], args.profile)
+            best = min(prof, key=lambda r: r[1])
+            print(f"  lowest at τ_α = {best[0]:.3f} s")
+        return 0
     for v in args.variants:
         root = args.out / v
         t0 = time.perf_counter()
