@@ -38,13 +38,16 @@ def _true(k: str) -> float:
     return float(getattr(ERRORS, k))
 
 
-def test_without_process_noise_filter_error_is_output_error(flights) -> None:  # type: ignore[no-untyped-def]
+@pytest.mark.parametrize("arm", ["measured", "smoothed"])
+def test_without_process_noise_filter_error_is_output_error(flights, arm: str) -> None:  # type: ignore[no-untyped-def]
     """Known answer: with the gust intensity held at zero the Kalman gain vanishes and the
     innovations are the output-error residuals, so both methods minimise the same weighted
-    least-squares cost (one noise iteration: the same weights _SIGMA0)."""
+    least-squares cost (one noise iteration: the same weights _SIGMA0), with either rates in
+    the sensors' lever arms (``lever_arm_rates``; by default filter error smooths them and output
+    error does not)."""
     ac, pre = flights
     base = dict(estimate=(*CHECKED, "w_n", "w_e"), time_skew=("alpha_vane",), noise_iterations=1, input_noise=False,
-                colored_residuals=False)
+                colored_residuals=False, lever_arm_rates=arm)
     oe = calibrate(pre, ac, CompatibilityOptions(**base), block="B1")  # type: ignore[arg-type]
     fe = calibrate(pre, ac, CompatibilityOptions(**base, method="filter-error", gust_sigma=0.0,  # type: ignore[arg-type]
                                                  estimate_gust_sigma=False), block="B1")
@@ -193,3 +196,34 @@ def test_undetermined_parameters_are_held_as_in_output_error(flights) -> None:  
     assert "b_V" in cal.undetermined and cal.held["b_V"] == 0.0 and "b_V" not in cal.names
     assert cal.undetermined["b_V"]["std"] > 0.45 and any(n.startswith("b_V held at 0") for n in cal.notes)
     assert cal.method == "filter-error"
+
+
+def test_a_gust_the_aircraft_does_not_feel_leaves_the_vane_skew_right(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """Block B5 of the reference campaign (seed 0, Mach 0.3, a flap setting; the vane lag 0.076 s)
+    flown in still air with the campaign's vertical Dryden gust seen by the air data alone
+    (gust_coupling.py ``decoupled``: the calibration's own model of a gust).  With the gyros
+    read through the lever arms as measured, the skew's likelihood rose and fell with its
+    fraction of the sample interval and the fit stopped 26.7 ms short (−27σ); with the default
+    (``lever_arm_rates`` smoothed for filter error) it is within 2σ (measured −4.7 ms, −1.1σ)."""
+    import json
+
+    from gust_coupling import generate
+    from score_campaign import injected, options_for
+
+    from aerofit.store.database import Database
+    from aerofit.workflow.stages.calibrate import inertial_gaps
+
+    generate(tmp_path, "decoupled", 0, ["B5"], "dryden")
+    sens = json.loads((tmp_path / "truth" / "sensors.json").read_text())
+    with Database.open(tmp_path / "db") as db:
+        ac = db.aircraft()
+        ids = db.ids()
+        pre = [p for p in (preprocess(db.maneuver(i, "raw"), ac).data for i in ids) if not inertial_gaps(p)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        cal = calibrate(pre, ac, CompatibilityOptions.from_dict(options_for("filter-error")), block="B5")
+    assert cal.success, cal.message
+    true = injected(sens["flights"][sens["maneuvers"][ids[0]]["flight"]])
+    z = {k: (cal.value(k) - true[k]) / cal.std_of(k) for k in ("tau_alpha_vane", "k_alpha", "tau_beta_vane", "k_beta")}
+    assert abs(z["tau_alpha_vane"]) <= 2.0 and abs(cal.value("tau_alpha_vane") - true["tau_alpha_vane"]) < 0.01, z
+    assert all(abs(v) <= 3.0 for v in z.values()), z

@@ -117,13 +117,15 @@ def integrate(t: np.ndarray, acc: np.ndarray, omega: np.ndarray, v0: np.ndarray,
 
 @njit(cache=True)
 def outputs(t: np.ndarray, acc: np.ndarray, omega: np.ndarray, v0: np.ndarray, quat0: np.ndarray, h0: float, g: float,
-            wind: np.ndarray, r_alpha: np.ndarray, r_beta: np.ndarray, r_pitot: np.ndarray) -> np.ndarray:
+            wind: np.ndarray, r_alpha: np.ndarray, r_beta: np.ndarray, r_pitot: np.ndarray,
+            omega_arm: np.ndarray) -> np.ndarray:
     """Integrate and return the error-free sensor outputs, shape (n, 10).
 
     Columns: V at the pitot, α at the α vane, β at the β vane, φ, θ, ψ (continuous, not
     wrapped), v_N, v_E, v_D, h.  ``v_air = C_be (v − wind)`` with *wind* (n, 3) NED, one row
     per sample (the wind only enters the air data: the ground velocity integrates without
-    it); a vane at ``r`` (offset from the CG, (n, 3)) sees ``v_air + ω × r``.
+    it); a vane at ``r`` (offset from the CG, (n, 3)) sees ``v_air + ω × r``, ω from
+    *omega_arm* (n, 3) (the smoothed rates; *omega* integrates the attitude).
     """
     V, Q, H = integrate(t, acc, omega, v0, quat0, h0, g)
     n = t.size
@@ -146,7 +148,7 @@ def outputs(t: np.ndarray, acc: np.ndarray, omega: np.ndarray, v0: np.ndarray, q
         u = c00 * dn + c01 * de + c02 * dd
         v = c10 * dn + c11 * de + c12 * dd
         w = c20 * dn + c21 * de + c22 * dd
-        p, qq, r = omega[k, 0], omega[k, 1], omega[k, 2]
+        p, qq, r = omega_arm[k, 0], omega_arm[k, 1], omega_arm[k, 2]
         # pitot
         x, y, z = r_pitot[k, 0], r_pitot[k, 1], r_pitot[k, 2]
         us = u + qq * z - r * y
@@ -300,7 +302,7 @@ def warm_up(n: int = 16) -> None:
     acc = z3.copy()
     acc[:, 2] = -9.80665
     Y = outputs(t, acc, z3.copy(), np.array([100.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0, 0.0]), 0.0, 9.80665,
-                z3.copy(), z3.copy(), z3.copy(), z3.copy())
+                z3.copy(), z3.copy(), z3.copy(), z3.copy(), z3.copy())
     spline_delay(t, np.ascontiguousarray(Y), 0.01, True)
     lo = np.zeros(Y.shape[1], dtype=np.int64)
     support_gram(np.ascontiguousarray(Y), lo, np.full(Y.shape[1], n, dtype=np.int64))

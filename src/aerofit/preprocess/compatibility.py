@@ -304,6 +304,14 @@ class CompatibilityOptions:
         accel_at : where the accelerometer channels are: ``"imu"`` (moved to the CG with the
             aircraft's ``imu`` location), ``"cg"`` (used as they are), ``"auto"`` (moved unless
             already marked as moved, or no ``imu`` location is known).
+        lever_arm_rates : the rates of the sensors' lever-arm terms ω × r (vanes and pitot away
+            from the CG): ``"measured"`` (the gyros), ``"smoothed"`` (the gyros through the
+            Fourier smoother, Wiener cut-off), ``"auto"`` (smoothed for filter error, measured
+            for output error).  Read at a time skew by cubic spline, white gyro noise has a
+            variance that depends on the skew's fraction of the sample interval, so the
+            likelihood rises and falls with it: with the filter's gain near one on the vanes the
+            skews' fits stopped in the local minima (docs/FILTER_ERROR.md).  The attitude always
+            integrates the measured rates.
 
     Turbulence (module docstring)
         wind_variation : wind components (``w_n w_e w_d``) that vary within each maneuver, as
@@ -361,6 +369,7 @@ class CompatibilityOptions:
     determinability: float = 0.5  # std above this fraction of the plausible range: not determined
     g: float = G0
     accel_at: Literal["auto", "imu", "cg"] = "auto"
+    lever_arm_rates: Literal["auto", "measured", "smoothed"] = "auto"
     wind_variation: tuple[str, ...] = ()
     wind_knot_spacing: float = 3.0
     wind_variation_sigma: float = 0.5
@@ -380,6 +389,9 @@ class CompatibilityOptions:
     estimate_gust_sigma: bool = True
 
     def __post_init__(self) -> None:
+        if self.lever_arm_rates not in ("auto", "measured", "smoothed"):
+            raise SchemaError(f"compatibility option lever_arm_rates must be 'auto', 'measured' or 'smoothed', got "
+                              f"{self.lever_arm_rates!r}")
         if self.method not in ("output-error", "filter-error"):
             raise SchemaError(f"unknown compatibility method {self.method!r}"
                               f"{suggest(str(self.method), ('output-error', 'filter-error'))}; allowed: "
@@ -676,6 +688,9 @@ class _Prepared:
     r_pitot: np.ndarray
     z: dict[str, np.ndarray]  # measured outputs (NaN = missing sample)
     input_sigma: np.ndarray = field(default_factory=lambda: np.zeros(6))  # noise std of ax ay az p q r
+    # (n, 3) the rates Fourier-smoothed (Wiener cut-off), for the sensors' lever-arm terms ω × r
+    # (option lever_arm_rates; None: the measured rates)
+    omega_smooth: np.ndarray | None = None
     wind_knots: np.ndarray | None = None  # knot vector of the wind-deviation B-splines (option wind_variation)
     wind_basis: np.ndarray | None = None  # (n, nb) their values at the samples
     # instrumented output -> (n, r) orthonormal basis of its instruments' span
@@ -755,7 +770,11 @@ def _prepare(data: Maneuver | TimeHistory, aircraft: Aircraft, opt: Compatibilit
         return np.array(np.broadcast_to(r, (th.n, 3)), dtype=float)  # writable: one kernel signature
 
     u = np.column_stack([acc, omega])
-    sig_u = np.array([fourier_smooth(u[:, i], th.dt).noise_std if th.n >= 8 else 0.0 for i in range(6)])
+    smooth = [fourier_smooth(u[:, i], th.dt) if th.n >= 8 else None for i in range(6)]
+    sig_u = np.array([f.noise_std if f is not None else 0.0 for f in smooth])
+    smoothed = opt.lever_arm_rates == "smoothed" or (opt.lever_arm_rates == "auto" and opt.method == "filter-error")
+    omega_smooth = (np.column_stack([f.values if f is not None else u[:, 3 + i] for i, f in enumerate(smooth[3:])])
+                    if smoothed else None)
     by_channels: dict[tuple[str, ...], np.ndarray] = {}  # outputs with the same instruments share a basis
     bases = {}
     for o in opt.instrumented:
@@ -768,7 +787,8 @@ def _prepare(data: Maneuver | TimeHistory, aircraft: Aircraft, opt: Compatibilit
         sig_u[[1, 3, 5]] = 0.0  # ay, p, r: zero, not measured
     prep = _Prepared(mid, np.array(th.t), np.ascontiguousarray(acc), np.ascontiguousarray(omega),
                      offset("alpha_vane", "alpha_vane" in outs), offset("beta_vane", "beta_vane" in outs),
-                     offset("pitot", False), z, sig_u, instrument_bases=bases)
+                     offset("pitot", False), z, sig_u, instrument_bases=bases,
+                     omega_smooth=None if omega_smooth is None else np.ascontiguousarray(omega_smooth))
     if lon_plan is not None:
         prep.zero_inputs = ("ay", "p", "r")
         prep.held_ics = lon_plan[1]
@@ -895,8 +915,11 @@ def _model_raw(prep: _Prepared, P: Mapping[str, float], g: float) -> np.ndarray:
             coef = np.array([P.get(f"dw_{c}@{j}", 0.0) for j in range(nb)])
             if coef.any():
                 W[:, i] += prep.wind_basis @ coef
+    # the sensors' lever arms ω × r with the smoothed rates where asked (option lever_arm_rates;
+    # the same biases removed)
+    arm = om + (prep.omega_smooth - prep.omega) if prep.omega_smooth is not None else om
     return np.asarray(_kin.outputs(prep.t, acc, om, v0, quat0, float(P.get("h0", 0.0)), float(g), W, prep.r_alpha,
-                                   prep.r_beta, prep.r_pitot))
+                                   prep.r_beta, prep.r_pitot, np.ascontiguousarray(arm)))
 
 
 def _delay(t: np.ndarray, Y: np.ndarray, tau: float) -> np.ndarray:
@@ -1470,6 +1493,23 @@ def _held_options(opt: CompatibilityOptions, name: str) -> CompatibilityOptions:
                                initial={k: v for k, v in opt.initial.items() if k != name})
 
 
+def weak_direction(names: Sequence[str], direction: np.ndarray, cond: float, theta: np.ndarray, opt: Any,
+                   what: str) -> tuple[str, dict[str, Any]] | None:
+    """The parameter that dominates (half or more) the information matrix's weakest *direction*
+    (in parameter units) of an unidentifiable fit, as a held-parameter entry ``(name, why)`` for
+    :func:`hold_undetermined`, or None (*what* names the condition number in the reason)."""
+    dom = _dominant(names, direction)
+    if dom is None or dom[1] < 0.5 or dom[0] not in names:
+        return None
+    j = list(names).index(dom[0])
+    info = parameter_info(dom[0])
+    assert info.plausible is not None
+    return dom[0], {"reason": f"dominates ({100 * dom[1]:.0f} %) the weakest direction of the information matrix, "
+                              f"{what} {cond:.3g} > max_condition {opt.max_condition:.3g}",
+                    "estimate": float(theta[j]), "std": float("inf"), "plausible": info.plausible,
+                    "threshold": opt.determinability * info.plausible, "direction": cond}
+
+
 def _dominant(names: Sequence[str], direction: np.ndarray) -> tuple[str, float] | None:
     """The parameter with a plausible range that carries the largest share of *direction* (a
     vector over *names*), in units of the plausible ranges (``typical`` for the others), and that
@@ -1739,6 +1779,31 @@ def _fit(
                            np.full((keep.size, keep.size), np.nan), held, dict(prob.sigma), {}, prob.nfev,
                            float("nan"), tuple(notes), opts_dict)
 
+    def not_identifiable(theta_: np.ndarray) -> str | None:
+        """Why the parameters are not identifiable at *theta_* (scaled information matrix's
+        condition number above max_condition; the parameter dominating its weakest direction is
+        put in *weak*), or None."""
+        M = prob.normal(theta_)[0]
+        d = np.sqrt(np.maximum(np.diag(M), 1e-300))
+        lam, vec = np.linalg.eigh(M / np.outer(d, d))
+        # an eigenvalue below the rounding floor of the scaled normal matrix is a zero one: the
+        # problem is singular (whether rounding leaves it a little above or below zero)
+        floor = float(lam[-1]) * lam.size * float(np.finfo(float).eps)
+        cond = float(np.sqrt(lam[-1] / lam[0])) if lam[0] > floor else float("inf")
+        if cond <= opt.max_condition:
+            return None
+        weakest = np.argsort(-np.abs(vec[:, 0]))[:3]
+        entry = weak_direction(prob.names, vec[:, 0] / d, cond, theta_, opt, "scaled Jacobian condition number")
+        if entry is not None:
+            weak.append(entry)
+        hint = ""
+        if all(p.zero_inputs for p in preps) and {prob.names[i] for i in weakest} & {"w_n", "w_e"}:
+            hint = ("; a longitudinal-only block flies each maneuver at one heading, and the horizontal wind "
+                    "separates from the airspeed bias only across maneuvers flown on different headings: hold it "
+                    "(leave w_n, w_e out of the option estimate, or give them in fixed)")
+        return ("parameters not identifiable from these data (scaled Jacobian condition number "
+                f"{cond:.3g}; weakest combination involves {', '.join(prob.names[i] for i in weakest)}){hint}")
+
     res = None
     em = bool(opt.estimate_wind_sigma and prob.priors)
     em_change = 0.0
@@ -1753,7 +1818,10 @@ def _fit(
         except (ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:
             return failed(f"solver error: {exc}", theta)
         if not bool(getattr(res, "success", False)) or not np.all(np.isfinite(res.x)):
-            return failed(str(getattr(res, "message", "solver reported failure")), np.asarray(res.x, dtype=float))
+            x_fail = np.asarray(res.x, dtype=float)
+            # a solver that stalls on a singular problem: say what the data cannot separate
+            why = not_identifiable(x_fail) if np.all(np.isfinite(x_fail)) else None
+            return failed(why or str(getattr(res, "message", "solver reported failure")), x_fail)
         theta = np.asarray(res.x, dtype=float)
         # re-estimate the measurement-noise standard deviations from the residuals
         sums = {o: 0.0 for o in outputs}
@@ -1790,30 +1858,12 @@ def _fit(
     if not np.all(np.isfinite(r)):
         return failed("residuals are not finite at the solution", theta)
     # information matrix, scaled to unit diagonal for a meaningful condition number
+    unidentified = not_identifiable(theta)
+    if unidentified is not None:
+        return failed(unidentified, theta)
     M = prob.normal(theta)[0]
     d = np.sqrt(np.maximum(np.diag(M), 1e-300))
     lam, vec = np.linalg.eigh(M / np.outer(d, d))
-    cond = float(np.sqrt(lam[-1] / lam[0])) if lam[0] > 0 else float("inf")
-    if not cond <= opt.max_condition:
-        weakest = np.argsort(-np.abs(vec[:, 0]))[:3]
-        dom = _dominant(prob.names, vec[:, 0] / d)
-        if dom is not None and dom[1] >= 0.5 and dom[0] in prob.names:
-            j = prob.names.index(dom[0])
-            info = parameter_info(dom[0])
-            assert info.plausible is not None
-            weak.append((dom[0], {"reason": f"dominates ({100 * dom[1]:.0f} %) the weakest direction of the information "
-                                            f"matrix, scaled Jacobian condition number {cond:.3g} > max_condition "
-                                            f"{opt.max_condition:.3g}",
-                                  "estimate": float(theta[j]), "std": float("inf"), "plausible": info.plausible,
-                                  "threshold": opt.determinability * info.plausible, "direction": cond}))
-        hint = ""
-        if all(p.zero_inputs for p in preps) and {prob.names[i] for i in weakest} & {"w_n", "w_e"}:
-            hint = ("; a longitudinal-only block flies each maneuver at one heading, and the horizontal wind "
-                    "separates from the airspeed bias only across maneuvers flown on different headings: hold it "
-                    "(leave w_n, w_e out of the option estimate, or give them in fixed)")
-        return failed("parameters not identifiable from these data (scaled Jacobian condition number "
-                      f"{cond:.3g}; weakest combination involves {', '.join(prob.names[i] for i in weakest)}){hint}",
-                      theta)
     Minv = ((vec / lam) @ vec.T) / np.outer(d, d)
     cov_w = Minv
     if opt.colored_residuals:

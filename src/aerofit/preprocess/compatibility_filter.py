@@ -381,12 +381,23 @@ def _inputs(prep: Any, P: Mapping[str, float]) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _trajectory(prep: Any, P: Mapping[str, float], g: float) -> np.ndarray:
-    """Integrated kinematic history (n, 10): ground velocity, quaternion, corrected rates."""
+    """Integrated kinematic history (n, 10): ground velocity, quaternion, corrected rates.
+
+    The rates of the history are the smoothed ones where option ``lever_arm_rates`` asks for them
+    (its default for filter error; :attr:`.compatibility._Prepared.omega_smooth`, bias-corrected;
+    the integration uses the measured): they enter the air data only through the sensors' lever
+    arms ω × r, read at the skewed time by a cubic spline, and a spline through white gyro noise
+    has a variance that depends on where between two samples it is read (the full variance at a
+    sample, about two thirds midway).  With the measured rates the likelihood rose and fell with
+    the skew's fraction of the sample interval, by some ten units over a block, and the skews'
+    fits stopped in the resulting local minima."""
     acc, om = _inputs(prep, P)
     psi0 = P["psi0"] if not prep.heading_from_track else float(np.arctan2(P["ve0"] - P["w_e"], P["vn0"] - P["w_n"]))
     quat0 = np.asarray(euler_to_quat(np.asarray(P["phi0"]), np.asarray(P["theta0"]), np.asarray(psi0)), dtype=float)
     v0 = np.array([P["vn0"], P["ve0"], P["vd0"]])
     V, Q, _ = _kin.integrate(prep.t, acc, om, v0, quat0, float(P.get("h0", 0.0)), float(g))
+    if prep.omega_smooth is not None:
+        om = om + (prep.omega_smooth - prep.omega)  # the smoothed rates, the same biases removed
     return np.ascontiguousarray(np.column_stack([V, Q, om]))
 
 
@@ -586,7 +597,7 @@ def _solve(fp: _FilterProblem, theta: np.ndarray, max_iter: int) -> tuple[np.nda
     ``(M + λ diag M) δ = −∇J`` with the information matrix ``M = Σ JᵀS⁻¹J`` and the gradient of
     the negative log-likelihood, accepted when the cost decreases; stops when the full step is
     below 1e-4 standard errors in every parameter, or below 0.1 of them when the cost no longer
-    decreases by 1e-7, or below 0.01 of them when it decreased by less than 1e-5 over five
+    decreases by 1e-7, or below 0.05 of them when it decreased by less than 1e-4 over five
     iterations.  Returns the EKF runs at the solution."""
     cost, runs = fp.cost(theta)
     lam = 1e-6
@@ -605,8 +616,9 @@ def _solve(fp: _FilterProblem, theta: np.ndarray, max_iter: int) -> tuple[np.nda
         small = float(np.max(np.abs(full) / np.maximum(sd, 1e-300)))
         history.append(cost)
         # linear convergence in a direction the information matrix models poorly: the cost has
-        # stopped moving (1e-5 over five iterations) and the step is a hundredth of a σ
-        if small < 1e-2 and len(history) > 5 and history[-6] - cost < 1e-5:
+        # stopped moving (1e-4 nats over five iterations, where one standard error of one
+        # parameter is worth half a nat) and the step is a twentieth of a σ
+        if small < 5e-2 and len(history) > 5 and history[-6] - cost < 1e-4:
             break
         log.debug("filter error: iteration %d, cost %.12g, step %.3g sigma (%s)", it, cost, small,
                   fp.prob.names[int(np.argmax(np.abs(full) / np.maximum(sd, 1e-300)))])
@@ -823,16 +835,9 @@ def _fit(maneuvers: Sequence[Maneuver | TimeHistory], aircraft: Aircraft, opt: A
     cond = float(np.sqrt(lam[-1] / lam[0])) if lam[0] > 0 else float("inf")
     if not cond <= opt.max_condition:
         weakest = np.argsort(-np.abs(vec[:, 0]))[:3]
-        dom = _oe._dominant(prob.names, vec[:, 0] / d)
-        if dom is not None and dom[1] >= 0.5 and dom[0] in prob.names:
-            j = prob.names.index(dom[0])
-            info = _oe.parameter_info(dom[0])
-            assert info.plausible is not None
-            weak.append((dom[0], {"reason": f"dominates ({100 * dom[1]:.0f} %) the weakest direction of the information "
-                                            f"matrix, scaled condition number {cond:.3g} > max_condition "
-                                            f"{opt.max_condition:.3g}",
-                                  "estimate": float(theta[j]), "std": float("inf"), "plausible": info.plausible,
-                                  "threshold": opt.determinability * info.plausible, "direction": cond}))
+        entry = _oe.weak_direction(prob.names, vec[:, 0] / d, cond, theta, opt, "scaled condition number")
+        if entry is not None:
+            weak.append(entry)
         return failed("parameters not identifiable from these data (scaled information-matrix condition number "
                       f"{cond:.3g}; weakest combination involves {', '.join(prob.names[i] for i in weakest)})", theta)
     cov_w = ((vec / lam) @ vec.T) / np.outer(d, d)
