@@ -128,6 +128,8 @@ def test_bad_input_is_named(flights) -> None:  # type: ignore[no-untyped-def]
         CompatibilityOptions(method="kalman")  # type: ignore[arg-type]
     with pytest.raises(SchemaError, match="gust_components"):
         CompatibilityOptions(method="filter-error", gust_components=("w_x",))
+    with pytest.raises(SchemaError, match="lever_arm_rates must be 'auto', 'measured' or 'smoothed', got 'raw'"):
+        CompatibilityOptions.from_dict({"method": "filter-error", "lever_arm_rates": "raw"})
     th = pre[1]
     gone = Channel(np.full(th.n, np.nan), "rad", dropouts=np.ones(th.n, dtype=bool))  # a dead vane, flagged
     bad = TimeHistory(th.t, {**th.channels, "beta_vane": gone}, name="LON")

@@ -915,11 +915,17 @@ def _model_raw(prep: _Prepared, P: Mapping[str, float], g: float) -> np.ndarray:
             coef = np.array([P.get(f"dw_{c}@{j}", 0.0) for j in range(nb)])
             if coef.any():
                 W[:, i] += prep.wind_basis @ coef
-    # the sensors' lever arms ω × r with the smoothed rates where asked (option lever_arm_rates;
-    # the same biases removed)
-    arm = om + (prep.omega_smooth - prep.omega) if prep.omega_smooth is not None else om
     return np.asarray(_kin.outputs(prep.t, acc, om, v0, quat0, float(P.get("h0", 0.0)), float(g), W, prep.r_alpha,
-                                   prep.r_beta, prep.r_pitot, np.ascontiguousarray(arm)))
+                                   prep.r_beta, prep.r_pitot, lever_arm_rates(prep, om)))
+
+
+def lever_arm_rates(prep: _Prepared, om: np.ndarray) -> np.ndarray:
+    """The rates of the sensors' lever arms ω × r for the bias-corrected measured rates *om*: the
+    smoothed ones with the same biases removed where option ``lever_arm_rates`` asks for them
+    (:attr:`_Prepared.omega_smooth`), else *om*."""
+    if prep.omega_smooth is None:
+        return om
+    return np.ascontiguousarray(om + (prep.omega_smooth - prep.omega))
 
 
 def _delay(t: np.ndarray, Y: np.ndarray, tau: float) -> np.ndarray:
@@ -1493,6 +1499,46 @@ def _held_options(opt: CompatibilityOptions, name: str) -> CompatibilityOptions:
                                initial={k: v for k, v in opt.initial.items() if k != name})
 
 
+@dataclass(frozen=True)
+class ScaledInformation:
+    """An information matrix scaled to unit diagonal: ``d`` the scale (√diag), ``lam``/``vec`` its
+    eigenvalues (ascending) and eigenvectors, ``cond`` the condition number √(λmax/λmin) (inf
+    where the smallest eigenvalue is below the rounding floor: the problem is singular, whether
+    rounding leaves that eigenvalue a little above or below zero)."""
+
+    d: np.ndarray
+    lam: np.ndarray
+    vec: np.ndarray
+    cond: float
+
+    @classmethod
+    def of(cls, M: np.ndarray) -> ScaledInformation:
+        d = np.sqrt(np.maximum(np.diag(M), 1e-300))
+        lam, vec = np.linalg.eigh(M / np.outer(d, d))
+        floor = float(lam[-1]) * lam.size * float(np.finfo(float).eps)
+        return cls(d, lam, vec, float(np.sqrt(lam[-1] / lam[0])) if lam[0] > floor else float("inf"))
+
+    def covariance(self) -> np.ndarray:
+        """M⁻¹ through the eigen-decomposition."""
+        return np.asarray(((self.vec / self.lam) @ self.vec.T) / np.outer(self.d, self.d))
+
+
+def not_identifiable(info: ScaledInformation, names: Sequence[str], theta: np.ndarray, opt: Any,
+                     weak: list[tuple[str, dict[str, Any]]], what: str, what_weak: str, hint: str = "") -> str | None:
+    """Why the parameters *names* are not identifiable (*info*'s condition number above
+    ``max_condition``), or None; the parameter dominating the weakest direction, if one does, is
+    appended to *weak* (:func:`weak_direction`).  *what*, *what_weak* name the condition number in
+    the message and in that entry's reason; *hint* ends the message."""
+    if info.cond <= opt.max_condition:
+        return None
+    weakest = np.argsort(-np.abs(info.vec[:, 0]))[:3]
+    entry = weak_direction(names, info.vec[:, 0] / info.d, info.cond, theta, opt, what_weak)
+    if entry is not None:
+        weak.append(entry)
+    return (f"parameters not identifiable from these data ({what} {info.cond:.3g}; weakest combination involves "
+            f"{', '.join(names[i] for i in weakest)}){hint}")
+
+
 def weak_direction(names: Sequence[str], direction: np.ndarray, cond: float, theta: np.ndarray, opt: Any,
                    what: str) -> tuple[str, dict[str, Any]] | None:
     """The parameter that dominates (half or more) the information matrix's weakest *direction*
@@ -1779,30 +1825,16 @@ def _fit(
                            np.full((keep.size, keep.size), np.nan), held, dict(prob.sigma), {}, prob.nfev,
                            float("nan"), tuple(notes), opts_dict)
 
-    def not_identifiable(theta_: np.ndarray) -> str | None:
-        """Why the parameters are not identifiable at *theta_* (scaled information matrix's
-        condition number above max_condition; the parameter dominating its weakest direction is
-        put in *weak*), or None."""
-        M = prob.normal(theta_)[0]
-        d = np.sqrt(np.maximum(np.diag(M), 1e-300))
-        lam, vec = np.linalg.eigh(M / np.outer(d, d))
-        # an eigenvalue below the rounding floor of the scaled normal matrix is a zero one: the
-        # problem is singular (whether rounding leaves it a little above or below zero)
-        floor = float(lam[-1]) * lam.size * float(np.finfo(float).eps)
-        cond = float(np.sqrt(lam[-1] / lam[0])) if lam[0] > floor else float("inf")
-        if cond <= opt.max_condition:
-            return None
-        weakest = np.argsort(-np.abs(vec[:, 0]))[:3]
-        entry = weak_direction(prob.names, vec[:, 0] / d, cond, theta_, opt, "scaled Jacobian condition number")
-        if entry is not None:
-            weak.append(entry)
+    def unidentified(info: ScaledInformation, theta_: np.ndarray) -> str | None:
+        names = prob.names
         hint = ""
-        if all(p.zero_inputs for p in preps) and {prob.names[i] for i in weakest} & {"w_n", "w_e"}:
+        if all(p.zero_inputs for p in preps) and {names[i] for i in np.argsort(-np.abs(info.vec[:, 0]))[:3]} & {
+                "w_n", "w_e"}:
             hint = ("; a longitudinal-only block flies each maneuver at one heading, and the horizontal wind "
                     "separates from the airspeed bias only across maneuvers flown on different headings: hold it "
                     "(leave w_n, w_e out of the option estimate, or give them in fixed)")
-        return ("parameters not identifiable from these data (scaled Jacobian condition number "
-                f"{cond:.3g}; weakest combination involves {', '.join(prob.names[i] for i in weakest)}){hint}")
+        return not_identifiable(info, names, theta_, opt, weak, "scaled Jacobian condition number",
+                                "scaled Jacobian condition number", hint)
 
     res = None
     em = bool(opt.estimate_wind_sigma and prob.priors)
@@ -1820,7 +1852,8 @@ def _fit(
         if not bool(getattr(res, "success", False)) or not np.all(np.isfinite(res.x)):
             x_fail = np.asarray(res.x, dtype=float)
             # a solver that stalls on a singular problem: say what the data cannot separate
-            why = not_identifiable(x_fail) if np.all(np.isfinite(x_fail)) else None
+            why = unidentified(ScaledInformation.of(prob.normal(x_fail)[0]), x_fail) if np.all(np.isfinite(x_fail)) \
+                else None
             return failed(why or str(getattr(res, "message", "solver reported failure")), x_fail)
         theta = np.asarray(res.x, dtype=float)
         # re-estimate the measurement-noise standard deviations from the residuals
@@ -1858,13 +1891,11 @@ def _fit(
     if not np.all(np.isfinite(r)):
         return failed("residuals are not finite at the solution", theta)
     # information matrix, scaled to unit diagonal for a meaningful condition number
-    unidentified = not_identifiable(theta)
-    if unidentified is not None:
-        return failed(unidentified, theta)
-    M = prob.normal(theta)[0]
-    d = np.sqrt(np.maximum(np.diag(M), 1e-300))
-    lam, vec = np.linalg.eigh(M / np.outer(d, d))
-    Minv = ((vec / lam) @ vec.T) / np.outer(d, d)
+    info = ScaledInformation.of(prob.normal(theta)[0])
+    why_not = unidentified(info, theta)
+    if why_not is not None:
+        return failed(why_not, theta)
+    Minv = info.covariance()
     cov_w = Minv
     if opt.colored_residuals:
         A = _colored_information(prob, theta)

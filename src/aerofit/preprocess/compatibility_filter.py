@@ -396,9 +396,7 @@ def _trajectory(prep: Any, P: Mapping[str, float], g: float) -> np.ndarray:
     quat0 = np.asarray(euler_to_quat(np.asarray(P["phi0"]), np.asarray(P["theta0"]), np.asarray(psi0)), dtype=float)
     v0 = np.array([P["vn0"], P["ve0"], P["vd0"]])
     V, Q, _ = _kin.integrate(prep.t, acc, om, v0, quat0, float(P.get("h0", 0.0)), float(g))
-    if prep.omega_smooth is not None:
-        om = om + (prep.omega_smooth - prep.omega)  # the smoothed rates, the same biases removed
-    return np.ascontiguousarray(np.column_stack([V, Q, om]))
+    return np.ascontiguousarray(np.column_stack([V, Q, _oe.lever_arm_rates(prep, om)]))
 
 
 def _delayed_states(t: np.ndarray, Xk: np.ndarray, taus: Sequence[float]) -> np.ndarray:
@@ -829,18 +827,12 @@ def _fit(maneuvers: Sequence[Maneuver | TimeHistory], aircraft: Aircraft, opt: A
                      f"{100 * change:.1f} % in the last of {it + 1} runs (raise noise_iterations)")
     # final filter at the last R, σ (the estimates are those of the last Gauss–Newton run)
     cost, runs = fp.cost(theta)
-    N, _ = fp.normal(theta, runs)
-    d = np.sqrt(np.maximum(np.diag(N), 1e-300))
-    lam, vec = np.linalg.eigh(N / np.outer(d, d))
-    cond = float(np.sqrt(lam[-1] / lam[0])) if lam[0] > 0 else float("inf")
-    if not cond <= opt.max_condition:
-        weakest = np.argsort(-np.abs(vec[:, 0]))[:3]
-        entry = _oe.weak_direction(prob.names, vec[:, 0] / d, cond, theta, opt, "scaled condition number")
-        if entry is not None:
-            weak.append(entry)
-        return failed("parameters not identifiable from these data (scaled information-matrix condition number "
-                      f"{cond:.3g}; weakest combination involves {', '.join(prob.names[i] for i in weakest)})", theta)
-    cov_w = ((vec / lam) @ vec.T) / np.outer(d, d)
+    info = _oe.ScaledInformation.of(fp.normal(theta, runs)[0])
+    why_not = _oe.not_identifiable(info, prob.names, theta, opt, weak, "scaled information-matrix condition number",
+                                   "scaled condition number")
+    if why_not is not None:
+        return failed(why_not, theta)
+    cov_w = info.covariance()
     cov = cov_w
     if opt.input_noise and opt.input_noise_draws > 0:
         cov = cov_w + fp.input_noise_covariance(theta, runs, cov_w, opt.input_noise_draws)
@@ -882,7 +874,7 @@ def _fit(maneuvers: Sequence[Maneuver | TimeHistory], aircraft: Aircraft, opt: A
                 w: {"coefficients": [float(v) for v in gs[:, i]],
                     "std": [float(v) for v in np.sqrt(np.maximum(Ps[:, i, i], 0.0))]}
                 for i, w in enumerate(_WIND) if w in comps}}
-    fi = filter_info({"kc_max": kc, "condition": cond, "innovations": innov})
+    fi = filter_info({"kc_max": kc, "condition": info.cond, "innovations": innov})
     if comps:
         notes.append("filter error: gust std " + ", ".join(f"{w} {v:.3f} m/s" for w, v in fi["gust_sigma"].items())
                      + (" (estimated" if estimate_gust else " (held") + "; correlation time "
